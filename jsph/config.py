@@ -1,0 +1,299 @@
+"""TOML scene configuration -> validated frozen dataclasses.
+
+Every field has a type and an allowed range; unknown keys, wrong types and values out
+of range raise :class:`ConfigError` with one line naming the field, the value and what
+is allowed. ``--set section.key=value`` overrides use TOML syntax for the value.
+
+Keys follow the seed paper's names (Mollaie Nia et al., Table 1): ``dx``, ``kappa``
+(h = kappa dx), ``beta``, ``rho0``, ``c``, ``courant``, ``dt_max``, ``t_end``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .state import DTYPES, FREE_SURFACE_MODES, SOURCE_TERMS
+
+SCENE_KINDS = ("dam_break", "hydrostatic")
+
+
+class ConfigError(ValueError):
+    """A configuration problem, reported as one line naming the field."""
+
+
+def _spec(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
+          optional=False, doc=""):
+    return field(default=default, metadata=dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open,
+                                                 choices=choices, optional=optional, doc=doc))
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    kind: str = _spec("dam_break", choices=SCENE_KINDS, doc="scene builder")
+    dx: float = _spec(0.008, lo=0.0, hi=1.0, lo_open=True, doc="particle spacing, m")
+    column_width: float = _spec(0.146, lo=0.0, lo_open=True, doc="water column width a, m")
+    column_height: float = _spec(0.292, lo=0.0, lo_open=True, doc="water column height, m")
+    tank_width: float = _spec(0.584, lo=0.0, lo_open=True, doc="tank width, m")
+    wall_height: float = _spec(0.8, lo=0.0, lo_open=True, doc="height of the side walls, m")
+    lid: bool = _spec(True, doc="close the tank with a lid at wall_height")
+    wall_layers: int = _spec(3, lo=3, hi=8, doc="layers of wall particles")
+    jitter: float = _spec(0.0, lo=0.0, hi=0.1, doc="random initial offset, units of dx")
+    seed: int = _spec(0, lo=0, doc="random seed of the jitter")
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    rho0: float = _spec(1000.0, lo=0.0, lo_open=True, doc="fluid reference density, kg/m^3")
+    c: float = _spec(1.0, lo=0.0, hi=100.0, lo_open=True, doc="sediment/fluid density ratio")
+    gravity: float = _spec(9.81, lo=0.0, hi=100.0, doc="gravity magnitude (acts in -y), m/s^2")
+    nu: float = _spec(1.0e-6, lo=0.0, hi=1.0, doc="kinematic viscosity, m^2/s")
+    kappa: float = _spec(1.3, lo=1.0, hi=2.0, doc="h = kappa dx")
+    beta: float = _spec(0.95, lo=0.0, hi=1.0, lo_open=True, doc="free-surface threshold")
+
+
+@dataclass(frozen=True)
+class TimeConfig:
+    courant: float = _spec(0.1, lo=0.0, hi=1.0, lo_open=True, doc="Courant number on dx")
+    dt_max: float = _spec(1.0e-3, lo=0.0, hi=0.1, lo_open=True, doc="time-step cap, s")
+    t_end: float = _spec(1.0, lo=0.0, hi=1000.0, lo_open=True, doc="end time, s")
+    frame_interval: float = _spec(0.01, lo=0.0, hi=1000.0, lo_open=True, doc="frame spacing, s")
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    source: str = _spec("mixed", choices=SOURCE_TERMS, doc="PPE source term")
+    relaxation_time: float | None = _spec(
+        None, lo=0.0, lo_open=True, optional=True,
+        doc="density relaxation time of the mixed source, s (default 1.5 dx / sqrt(2 g H))")
+    free_surface: str = _spec("hard", choices=FREE_SURFACE_MODES, doc="surface indicator")
+    cg_tol: float = _spec(1.0e-6, lo=0.0, hi=0.1, lo_open=True, doc="CG relative tolerance")
+    cg_maxiter: int = _spec(2000, lo=1, hi=100000, doc="CG iteration cap")
+    dtype: str = _spec("float32", choices=DTYPES, doc="floating-point precision")
+    neighbor_capacity: int | None = _spec(None, lo=4, hi=1024, optional=True,
+                                          doc="neighbour slots K (default: estimated)")
+    kappa_max: float | None = _spec(None, lo=1.0, hi=2.5, optional=True,
+                                    doc="largest kappa the neighbour list supports")
+    artificial_viscosity: float = _spec(0.1, lo=0.0, hi=10.0, doc="Monaghan alpha")
+    sound_speed: float | None = _spec(None, lo=0.0, lo_open=True, optional=True,
+                                      doc="AV reference speed, m/s (default 10 sqrt(2 g H))")
+    shifting: float = _spec(1.0, lo=0.0, hi=100.0, doc="Fickian shifting coefficient A")
+    mirror_walls: bool = _spec(True, doc="hydrostatic-mirror Neumann walls")
+    wall_guard: bool = _spec(True, doc="kinematic wall guard")
+    gravity_consistent_walls: bool = _spec(True, doc="walls follow the gravity predictor")
+    tic_gradient: bool = _spec(True, doc="tensile-instability-control gradient")
+    cluster_dirichlet: bool = _spec(True, doc="free-floating clusters get P = 0")
+    surface_doubling: bool = _spec(True, doc="mirror doubling of the surface gradient")
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    snapshot_times: tuple = _spec((0.0, 0.2, 0.4, 0.6, 0.8, 1.0), doc="PNG snapshot times, s")
+    vtk: bool = _spec(True, doc="write ParaView VTK frames")
+
+
+@dataclass(frozen=True)
+class Config:
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    time: TimeConfig = field(default_factory=TimeConfig)
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+
+    def to_dict(self) -> dict:
+        out = {}
+        for sec in dataclasses.fields(self):
+            out[sec.name] = {k: (list(v) if isinstance(v, tuple) else v)
+                             for k, v in dataclasses.asdict(getattr(self, sec.name)).items()}
+        return out
+
+    def to_toml(self) -> str:
+        return dumps_toml(self.to_dict())
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def dumps_toml(data: dict) -> str:
+    """Minimal TOML writer for the resolved config (sections of scalars/lists; None omitted)."""
+    lines = []
+    for section, values in data.items():
+        lines.append(f"[{section}]")
+        for k, v in values.items():
+            if v is not None:
+                lines.append(f"{k} = {_fmt(v)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _type_name(tp) -> str:
+    return {"float": "a number", "int": "an integer", "str": "a string", "bool": "true/false",
+            "tuple": "a list of numbers"}.get(tp, tp)
+
+
+def _check_value(section: str, f: dataclasses.Field, value: Any):
+    name = f"{section}.{f.name}"
+    meta = f.metadata
+    base = str(f.type).split(" |")[0].strip()
+    if value is None:
+        if meta.get("optional"):
+            return None
+        raise ConfigError(f"{name}: a value is required")
+    if base == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} = {value!r}: must be true or false")
+        return value
+    if base == "str":
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} = {value!r}: must be a string, one of {meta['choices']}")
+        if meta.get("choices") and value not in meta["choices"]:
+            raise ConfigError(f"{name} = {value!r}: allowed values are {', '.join(meta['choices'])}")
+        return value
+    if base == "tuple":
+        if not isinstance(value, (list, tuple)) or not all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                and x >= 0 for x in value):
+            raise ConfigError(f"{name} = {value!r}: must be a list of non-negative numbers")
+        return tuple(float(x) for x in value)
+    if base == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name} = {value!r}: must be {_type_name('int')}")
+    elif base == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{name} = {value!r}: must be {_type_name('float')}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{name} = {value!r}: must be a finite number")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    bad = ((lo is not None and (value <= lo if meta.get("lo_open") else value < lo))
+           or (hi is not None and (value >= hi if meta.get("hi_open") else value > hi)))
+    if bad:
+        left = "-inf" if lo is None else repr(lo)
+        right = "inf" if hi is None else repr(hi)
+        brackets = ("(" if meta.get("lo_open") or lo is None else "[",
+                    ")" if meta.get("hi_open") or hi is None else "]")
+        raise ConfigError(f"{name} = {value!r}: must be in {brackets[0]}{left}, {right}{brackets[1]}")
+    return value
+
+
+def from_dict(data: dict) -> Config:
+    """Validate a nested dict (as read from TOML) into a :class:`Config`."""
+    if not isinstance(data, dict):
+        raise ConfigError("config: must be a table of sections")
+    sections = {f.name: f for f in dataclasses.fields(Config)}
+    built = {}
+    for key in data:
+        if key not in sections:
+            raise ConfigError(f"{key}: unknown section; allowed: {', '.join(sections)}")
+    for sec_name, sec_field in sections.items():
+        cls = sec_field.default_factory
+        values = data.get(sec_name, {})
+        if not isinstance(values, dict):
+            raise ConfigError(f"{sec_name}: must be a table, got {values!r}")
+        allowed = {f.name: f for f in dataclasses.fields(cls)}
+        for key in values:
+            if key not in allowed:
+                raise ConfigError(f"{sec_name}.{key}: unknown key; allowed: {', '.join(allowed)}")
+        kwargs = {}
+        for name, f in allowed.items():
+            if name in values:
+                kwargs[name] = _check_value(sec_name, f, values[name])
+        built[sec_name] = cls(**kwargs)
+    config = Config(**built)
+    _check_consistency(config)
+    return config
+
+
+def _check_consistency(config: Config):
+    s, p, sv = config.scene, config.physics, config.solver
+    if s.column_width > s.tank_width:
+        raise ConfigError(f"scene.column_width = {s.column_width!r}: must not exceed "
+                          f"scene.tank_width = {s.tank_width!r}")
+    if s.column_height > s.wall_height:
+        raise ConfigError(f"scene.column_height = {s.column_height!r}: must not exceed "
+                          f"scene.wall_height = {s.wall_height!r}")
+    for name in ("column_width", "column_height", "tank_width"):
+        cells = getattr(s, name) / s.dx
+        if cells < 2:
+            raise ConfigError(f"scene.{name} = {getattr(s, name)!r}: must be at least 2 dx "
+                              f"(dx = {s.dx!r})")
+        if cells > 4000:
+            raise ConfigError(f"scene.{name} = {getattr(s, name)!r}: more than 4000 dx "
+                              f"(dx = {s.dx!r}); refine less")
+    if sv.kappa_max is not None and sv.kappa_max < p.kappa:
+        raise ConfigError(f"solver.kappa_max = {sv.kappa_max!r}: must be >= physics.kappa = {p.kappa!r}")
+    if s.wall_layers * s.dx < 2 * (sv.kappa_max or p.kappa) * s.dx - 1e-12:
+        raise ConfigError(f"scene.wall_layers = {s.wall_layers!r}: must cover the kernel support "
+                          f"2 kappa = {2 * (sv.kappa_max or p.kappa):.3g} (in dx)")
+    if config.time.frame_interval > config.time.t_end:
+        raise ConfigError(f"time.frame_interval = {config.time.frame_interval!r}: must not exceed "
+                          f"time.t_end = {config.time.t_end!r}")
+    for t in config.output.snapshot_times:
+        if t > config.time.t_end + 1e-12:
+            raise ConfigError(f"output.snapshot_times: {t!r} is after time.t_end = {config.time.t_end!r}")
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """Parse ``section.key=value`` (value in TOML syntax; bare words are strings)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    key, raw = text.split("=", 1)
+    key, raw = key.strip(), raw.strip()
+    parts = key.split(".")
+    if len(parts) != 2 or not all(parts):
+        raise ConfigError(f"--set {text!r}: the key must be section.key, e.g. physics.beta")
+    if raw == "":
+        raise ConfigError(f"--set {text!r}: missing value")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        if raw.replace("_", "").isalnum():
+            value = raw
+        else:
+            raise ConfigError(f"--set {text!r}: the value is not valid TOML") from None
+    return parts[0], parts[1], value
+
+
+def apply_overrides(data: dict, overrides) -> dict:
+    data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for text in overrides or ():
+        section, key, value = parse_override(text)
+        target = data.setdefault(section, {})
+        if not isinstance(target, dict):
+            raise ConfigError(f"{section}: must be a table")
+        target[key] = value
+    return data
+
+
+def load(path, overrides=()) -> Config:
+    """Read and validate a TOML config file, applying ``--set`` overrides."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r}: not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"config file {str(path)!r}: malformed TOML ({err})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {str(path)!r}: not UTF-8 text") from None
+    return from_dict(apply_overrides(data, overrides))
+
+
+def loads(text: str, overrides=()) -> Config:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"config: malformed TOML ({err})") from None
+    return from_dict(apply_overrides(data, overrides))

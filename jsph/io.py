@@ -1,0 +1,108 @@
+"""Run directories: resolved config, frames.npz, summary.json, VTK frames.
+
+Every file is written to a temporary name in the same folder and renamed into place
+(``os.replace`` is atomic on POSIX), so a crash never leaves a half-written file.
+``frames.npz`` is rewritten as frames arrive, so an interrupted run keeps every frame
+written so far.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+class OutputExistsError(FileExistsError):
+    pass
+
+
+def atomic_write_bytes(path, data: bytes):
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path, text: str):
+    atomic_write_bytes(path, text.encode())
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if np.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    return obj
+
+
+def write_json(path, data: dict):
+    atomic_write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")
+
+
+def write_frames(path, frames: dict):
+    """``frames.npz``: ``t [F]``, ``position [F,N,2]``, ``velocity [F,N,2]``, ``pressure [F,N]``,
+    ``density [F,N]``, ``kind [N]``."""
+    import io as _io
+    arrays = {k: np.asarray(v) if k == "kind" else np.stack(v) if len(v) else np.zeros((0,))
+              for k, v in frames.items()}
+    buf = _io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def read_frames(path) -> dict:
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
+
+
+def prepare_run_dir(path, *, force: bool = False, resume: bool = False) -> Path:
+    """Create the output folder; an existing non-empty one needs ``force`` (or ``resume``)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputExistsError(f"--out {str(path)!r}: exists and is not a directory")
+    if path.exists() and any(path.iterdir()) and not (force or resume):
+        raise OutputExistsError(f"--out {str(path)!r}: folder exists and is not empty; "
+                                "use --force to overwrite or --resume to continue")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def write_vtk(path, position, fields: dict):
+    """Legacy-VTK polydata (ASCII) of particles: points + point-data scalars/vectors.
+
+    Readable by ParaView (File > Open, 'Points' representation)."""
+    position = np.asarray(position, float)
+    n = len(position)
+    lines = ["# vtk DataFile Version 3.0", "jsph particles", "ASCII", "DATASET POLYDATA",
+             f"POINTS {n} float"]
+    lines += [f"{x:.7g} {y:.7g} 0" for x, y in position]
+    lines += [f"VERTICES {n} {2 * n}"] + [f"1 {i}" for i in range(n)]
+    lines.append(f"POINT_DATA {n}")
+    for name, value in fields.items():
+        value = np.asarray(value)
+        if value.ndim == 2:
+            lines.append(f"VECTORS {name} float")
+            lines += [f"{u:.7g} {v:.7g} 0" for u, v in value]
+        else:
+            kind = "int" if np.issubdtype(value.dtype, np.integer) else "float"
+            lines += [f"SCALARS {name} {kind} 1", "LOOKUP_TABLE default"]
+            lines += [f"{v:.7g}" if kind == "float" else str(int(v)) for v in value]
+    atomic_write_text(path, "\n".join(lines) + "\n")

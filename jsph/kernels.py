@@ -1,0 +1,68 @@
+"""Cubic-spline smoothing kernel in 2D (Monaghan 1992; seed paper eq. 7).
+
+``W(r, h) = sigma_2d * f(q)``, ``q = r / h``, ``sigma_2d = 10 / (7 pi h^2)`` [1/m^2]:
+
+    f(q) = 1 - 3/2 q^2 + 3/4 q^3     0 <= q < 1
+           1/4 (2 - q)^3             1 <= q < 2
+           0                         q >= 2
+
+All functions are pure, elementwise in ``r`` and safe at ``r = 0`` (no NaN in
+values or gradients), so they can be used under ``jit``, ``vmap`` and ``grad``.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+SUPPORT = 2.0  #: kernel support radius in units of h
+
+
+def normalisation(h):
+    """2D cubic-spline normalisation ``10 / (7 pi h^2)`` [1/m^2]."""
+    return 10.0 / (7.0 * jnp.pi * h * h)
+
+
+def w(r, h):
+    """Kernel value W(r, h) [1/m^2] for distances r >= 0 [m]."""
+    q = r / h
+    inner = 1.0 - 1.5 * q**2 + 0.75 * q**3
+    outer = 0.25 * jnp.clip(2.0 - q, 0.0, None) ** 3
+    return normalisation(h) * jnp.where(q < 1.0, inner, outer)
+
+
+def dw_dr(r, h):
+    """Radial derivative dW/dr [1/m^3] (<= 0)."""
+    q = r / h
+    inner = -3.0 * q + 2.25 * q**2
+    outer = -0.75 * jnp.clip(2.0 - q, 0.0, None) ** 2
+    return normalisation(h) / h * jnp.where(q < 1.0, inner, outer)
+
+
+def safe_norm(r_ab, axis=-1):
+    """Euclidean norm with a zero (not NaN) gradient at r_ab = 0 (double-where)."""
+    r2 = jnp.sum(r_ab * r_ab, axis=axis)
+    positive = r2 > 0.0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, r2, 1.0)), 0.0)
+
+
+def grad_w(r_ab, h):
+    """Gradient with respect to r_a of W(|r_a - r_b|, h), ``r_ab = r_a - r_b`` [.., 2].
+
+    ``grad_a W_ab = W'(r) r_ab / r``; zero at r = 0. Returns [.., 2] in 1/m^3.
+    """
+    r = safe_norm(r_ab)
+    inv_r = jnp.where(r > 0.0, 1.0 / jnp.where(r > 0.0, r, 1.0), 0.0)
+    return (dw_dr(r, h) * inv_r)[..., None] * r_ab
+
+
+def lattice_number_density(h, dx, layers: int = 4):
+    """Full-support number density ``sigma0 = sum_b W(r_ab)`` on a square lattice [1/m^2].
+
+    Used as the reference number density of an undisturbed particle: rest density is
+    ``rho0_a = m_a sigma0``, so the density-invariant source vanishes on the initial
+    lattice exactly (method.md §0). Differentiable in h (hence in kappa).
+    ``layers`` must cover the support: ``layers * dx >= 2 h``.
+    """
+    idx = jnp.arange(-layers, layers + 1, dtype=jnp.result_type(h, float))
+    gx, gy = jnp.meshgrid(idx, idx)
+    r = jnp.sqrt(gx**2 + gy**2) * dx
+    return jnp.sum(w(r, h))

@@ -1,0 +1,162 @@
+"""Pressure Poisson equation (seed eq. 17) with Shao's Laplacian (eq. 18), solved by CG.
+
+Shao & Lo (2003) discretise ``div(grad P / rho)_a`` as
+
+    L_a(P) = sum_b m_b 8 / (rho_a + rho_b)^2 (P_a - P_b) F_ab,
+    F_ab = r_ab . grad_a W_ab / (r_ab^2 + eta^2) <= 0,   eta = 0.1 h.
+
+Multiplying row a by ``-m_a`` gives the symmetric weighted graph Laplacian
+(method.md §1.6)
+
+    sum_b w_ab (P_a - P_b) = -m_a s_a,   w_ab = -8 m_a m_b F_ab / (rho_a + rho_b)^2 = w_ba >= 0,
+
+which is SPD once the Dirichlet (free-surface) rows are eliminated -- the property CG
+needs, also when masses differ between phases. Free-surface rows are eliminated
+symmetrically, in a form that also admits a soft indicator s in [0, 1]
+(method.md §4.2): solve ``[(I-S) A (I-S) + S] q = (I-S) b`` and set ``P = (I-S) q``.
+
+Wall neighbours are hydrostatic mirrors of particle a (mass m_a, density rho_a,
+``P_w = P_a + J_aw``, see :mod:`jsph.physics.walls`), so their term is known and moves
+to the right-hand side.
+
+Source terms ``s_a`` (right-hand side of ``L(P) = s``), all relative to each particle's
+own rest state (phase-blind number density):
+
+* ``density_invariant`` (Shao & Lo 2003): ``(sigma0 - sigma*_a) / (sigma0 dt^2)``.
+* ``divergence_free`` (M-I-SPH continuity form, method.md §2.2 (ii); Cummins & Rudman 1999):
+  ``div u*_a / dt`` with ``div u*_a = -sum_b V_b u*_ab . grad_a W_ab``, ``V_b = 1/sigma_b``.
+* ``mixed`` (Asai et al. 2012, with a fixed relaxation time tau instead of a weight alpha
+  on ``1/dt^2``, so the source does not stiffen when dt shrinks):
+  ``div u*_a / dt + (sigma0 - sigma*_a) / (sigma0 tau^2)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from ..pairs import Pairs
+
+
+def shao_laplacian(pairs: Pairs, pressure, density, mass):
+    """``L_a(P)`` over moving neighbours only (Shao & Lo eq. 18), [M] in Pa/(kg/m^3)/m^2.
+
+    Walls are left out: this is the operator as written, used by the unit tests
+    (method.md T0: Laplacian of y^2 is 1.961 in the interior, half at a flat surface).
+    """
+    p_ab = pressure[:, None] - pairs.gather(pressure)
+    rho_sum = density[:, None] + pairs.gather(density)
+    return pairs.sum_moving(pairs.gather(mass) * 8.0 / rho_sum**2 * p_ab * pairs.f_ab)
+
+
+def pair_weights(pairs: Pairs, density, mass):
+    """SPD pair weights: moving ``w_ab`` and wall-mirror ``w_aw`` [M, K] (>= 0), kg^2/(kg/m^3)^2/m^4."""
+    rho_sum = density[:, None] + pairs.gather(density)
+    w_moving = jnp.where(
+        pairs.moving, -8.0 * mass[:, None] * pairs.gather(mass) * pairs.f_ab / rho_sum**2, 0.0)
+    w_wall = jnp.where(pairs.wall, -2.0 * (mass / density)[:, None] ** 2 * pairs.f_ab, 0.0)
+    return w_moving, w_wall
+
+
+def velocity_divergence(pairs: Pairs, velocity, sigma, wall_velocity):
+    """``div u_a = -sum_b V_b (u_a - u_b) . grad_a W_ab``, ``V_b = 1/sigma_b``; walls are
+    mirror images with ``V = 1/sigma_a`` moving at ``wall_velocity`` [2]. Returns [M] 1/s."""
+    u_ab = velocity[:, None, :] - pairs.gather(velocity)
+    moving = jnp.sum(u_ab * pairs.grad_w, axis=-1) / pairs.gather(sigma)
+    u_aw = velocity[:, None, :] - wall_velocity
+    wall = jnp.sum(u_aw * pairs.grad_w, axis=-1) / sigma[:, None]
+    return -(pairs.sum_moving(moving) + pairs.sum_wall(wall))
+
+
+def source_term(kind: str, *, div_u_star, sigma_star, sigma0, dt, relaxation_time):
+    """PPE right-hand side s_a [M] in 1/s^2 (see module docstring)."""
+    density_error = (sigma0 - sigma_star) / sigma0
+    if kind == "density_invariant":
+        return density_error / dt**2
+    if kind == "divergence_free":
+        return div_u_star / dt
+    if kind == "mixed":
+        return div_u_star / dt + density_error / relaxation_time**2
+    raise ValueError(f"unknown source term {kind!r}")
+
+
+@dataclass(frozen=True)
+class SolveInfo:
+    """CG diagnostics: iterations [], relative residual [] (true residual, recomputed)."""
+    iterations: jax.Array
+    residual: jax.Array
+
+
+jax.tree_util.register_dataclass(SolveInfo, data_fields=["iterations", "residual"], meta_fields=[])
+
+
+def _pcg(matvec, b, inv_diag, tol, maxiter):
+    """Jacobi-preconditioned CG from x = 0; stops at ``|r| <= tol |b|`` or ``maxiter``."""
+    b_norm2 = jnp.vdot(b, b)
+    threshold = (tol * tol) * b_norm2
+    x = jnp.zeros_like(b)
+    r = b
+    z = inv_diag * r
+    p = z
+    rz = jnp.vdot(r, z)
+
+    def cond(state):
+        _, r, _, _, k = state
+        return (jnp.vdot(r, r) > threshold) & (k < maxiter)
+
+    def body(state):
+        x, r, p, rz, k = state
+        ap = matvec(p)
+        alpha = rz / jnp.where(jnp.vdot(p, ap) == 0.0, 1.0, jnp.vdot(p, ap))
+        x = x + alpha * p
+        r = r - alpha * ap
+        z = inv_diag * r
+        rz_new = jnp.vdot(r, z)
+        p = z + (rz_new / jnp.where(rz == 0.0, 1.0, rz)) * p
+        return x, r, p, rz_new, k + 1
+
+    x, r, _, _, k = lax.while_loop(cond, body, (x, r, p, rz, jnp.array(0, jnp.int32)))
+    return x, k
+
+
+def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure_guess,
+          tol: float, maxiter: int):
+    """Solve the PPE for the moving particles' pressure [M] Pa.
+
+    Args:
+      density: [M] rho*_a; mass: [M] m_a; source: [M] s_a;
+      wall_jump: [M, K] ``P_w - P_a`` on wall pairs (0 for plain Neumann);
+      dirichlet: [M] indicator S in [0, 1] (1: P = 0);
+      pressure_guess: [M] warm start (previous pressure), used as a correction from
+        zero so the implicit adjoint solve is not corrupted (method.md §7).
+    Returns: pressure [M], :class:`SolveInfo`.
+    """
+    w_moving, w_wall = pair_weights(pairs, density, mass)
+    keep = 1.0 - dirichlet
+
+    def laplacian(p):
+        return jnp.sum(w_moving * (p[:, None] - pairs.gather(p)), axis=1)
+
+    def matvec(q):
+        return keep * laplacian(keep * q) + dirichlet * q
+
+    rhs = keep * (-mass * source + jnp.sum(w_wall * wall_jump, axis=1))
+    diag = keep**2 * jnp.sum(w_moving, axis=1) + dirichlet
+    inv_diag = lax.stop_gradient(jnp.where(diag > 0.0, 1.0 / jnp.where(diag > 0, diag, 1.0), 1.0))
+
+    q0 = lax.stop_gradient(keep * pressure_guess)
+    residual0 = rhs - matvec(q0)
+
+    def cg_solve(mv, b):
+        x, k = _pcg(mv, b, inv_diag, tol, maxiter)
+        return x, k
+
+    dq, iterations = lax.custom_linear_solve(
+        matvec, residual0, solve=cg_solve, symmetric=True, has_aux=True)
+    q = q0 + dq
+    true_res = lax.stop_gradient(rhs - matvec(q))
+    rhs_norm = lax.stop_gradient(jnp.sqrt(jnp.vdot(rhs, rhs)))
+    rel = jnp.sqrt(jnp.vdot(true_res, true_res)) / jnp.where(rhs_norm > 0, rhs_norm, 1.0)
+    return keep * q, SolveInfo(iterations=iterations, residual=rel)

@@ -1,0 +1,43 @@
+"""Pressure gradient ``(grad P / rho)_a`` for the velocity correction (seed eqs. 16, 19).
+
+* symmetric form (Shao & Lo 2003): ``sum_b m_b (P_a/rho_a^2 + P_b/rho_b^2) grad_a W_ab``;
+* difference form (Cummins & Rudman 1999): ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab``;
+* TIC (tensile-instability control): symmetric where ``P_a >= 0``, difference where
+  ``P_a < 0`` (method.md §7), so negative pressure does not pull particles into pairs.
+
+Wall neighbours are hydrostatic mirrors (mass m_a, density rho_a, ``P_w = P_a + J_aw``).
+Free-surface particles (P = 0, one-sided support) have their gradient doubled by the
+mirrored virtual particle at ``2 r_a - r_b`` with pressure ``-P_b`` (seed eqs. 10-11),
+i.e. a factor ``(1 + s_a)``; skipped for sparse particles (``sigma < sigma0 / 3``,
+spray) where it would overestimate (method.md §1.5).
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ..pairs import Pairs
+
+
+def gradient(pairs: Pairs, *, pressure, density, mass, wall_jump, tic: bool = True):
+    """``(grad P / rho)_a`` [M, 2] in m/s^2 (before free-surface doubling)."""
+    p_a = pressure[:, None]
+    p_b = pairs.gather(pressure)
+    rho_a = density[:, None]
+    rho_b = pairs.gather(density)
+    m_b = pairs.gather(mass)
+    p_w = p_a + wall_jump
+
+    sym = (jnp.where(pairs.moving, m_b * (p_a / rho_a**2 + p_b / rho_b**2), 0.0)
+           + jnp.where(pairs.wall, mass[:, None] * (p_a + p_w) / rho_a**2, 0.0))
+    grad_sym = jnp.sum(sym[..., None] * pairs.grad_w, axis=1)
+    if not tic:
+        return grad_sym
+    diff = (jnp.where(pairs.moving, m_b / rho_b * (p_b - p_a), 0.0)
+            + jnp.where(pairs.wall, mass[:, None] / rho_a * wall_jump, 0.0)) / rho_a
+    grad_diff = jnp.sum(diff[..., None] * pairs.grad_w, axis=1)
+    return jnp.where((pressure >= 0.0)[:, None], grad_sym, grad_diff)
+
+
+def surface_doubling(surface, sigma, sigma0):
+    """Factor ``1 + s_a`` (mirror virtual particle), 1 for sparse particles, [M]."""
+    return 1.0 + jnp.where(sigma >= sigma0 / 3.0, surface, 0.0)

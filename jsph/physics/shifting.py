@@ -1,0 +1,40 @@
+"""Fickian particle shifting (Lind, Xu, Stansby & Rogers 2012, JCP 231:1499).
+
+``delta r_a = -D grad C_a``, ``D = A h |u_a| dt``, with the tensile-corrected concentration
+gradient ``grad C_a = sum_b V_b (1 + R (W_ab / W(dx))^n) grad_a W_ab``, R = 0.2, n = 4.
+Near the free surface only the tangential part is kept (Lind's free-surface correction),
+and the shift is capped at ``0.1 dx`` per step (method.md §7). Off when A = 0.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .. import kernels
+from ..pairs import Pairs
+
+TENSILE_R = 0.2
+TENSILE_N = 4
+
+
+def concentration_gradient(pairs: Pairs, sigma, dx):
+    """``grad C_a`` [M, 2] in 1/m; walls are mirror images with ``V = 1/sigma_a``."""
+    w_dx = kernels.w(jnp.asarray(dx, pairs.w.dtype), pairs.h)
+    factor = 1.0 + TENSILE_R * (pairs.w / w_dx) ** TENSILE_N
+    volume = jnp.where(pairs.moving, 1.0 / pairs.gather(sigma), 0.0) + jnp.where(
+        pairs.wall, 1.0 / sigma[:, None], 0.0)
+    return jnp.sum((volume * factor)[..., None] * pairs.grad_w, axis=1)
+
+
+def shift(pairs: Pairs, *, sigma, velocity, near_surface, coefficient, dt, dx):
+    """Shift vector ``delta r`` [M, 2] m (tangential near the surface, capped at 0.1 dx)."""
+    grad_c = concentration_gradient(pairs, sigma, dx)
+    speed = kernels.safe_norm(velocity)
+    delta = -(coefficient * pairs.h * speed * dt)[..., None] * grad_c
+    norm_c = kernels.safe_norm(grad_c)
+    normal = grad_c / jnp.where(norm_c > 0, norm_c, 1.0)[:, None]
+    tangential = delta - jnp.sum(delta * normal, axis=1, keepdims=True) * normal
+    delta = jnp.where(near_surface[:, None], tangential, delta)
+    length = kernels.safe_norm(delta)
+    cap = 0.1 * dx
+    scale = jnp.where(length > cap, cap / jnp.where(length > 0, length, 1.0), 1.0)
+    return delta * scale[:, None]

@@ -1,0 +1,83 @@
+"""Free-surface detection (seed eq. 8) and free-floating clusters.
+
+A moving particle is on the free surface when its predicted number density is below
+``beta`` times the rest value, ``sigma*_a < beta sigma0`` (phase-blind, so a
+sediment/water interface is never flagged). Wall particles are never flagged.
+
+``soft`` mode replaces the step by ``s_a = sigmoid((beta sigma0 - sigma*_a) / (k sigma0))``
+so that derivatives with respect to beta exist (method.md §4.2).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from ..pairs import Pairs
+
+
+def indicator(sigma, sigma0, beta, *, mode: str = "hard", width: float = 0.01):
+    """Free-surface indicator s_a in [0, 1], [M]. ``hard``: 1.0 where sigma < beta sigma0."""
+    if mode == "hard":
+        return (sigma < beta * sigma0).astype(sigma.dtype)
+    return jax.nn.sigmoid((beta * sigma0 - sigma) / (width * sigma0))
+
+
+def unanchored(pairs: Pairs, dirichlet):
+    """Moving particles in clusters that contain no Dirichlet (free-surface) node, [M] bool.
+
+    Walls are pure Neumann, so such a cluster has a singular PPE block (constant null
+    space); method.md §7 (third study) found every CG iteration-cap hit came from one.
+    The flag ``anchored`` is propagated over the moving-neighbour graph to a fixed point.
+    Integer/boolean only: carries no gradient.
+    """
+    dirichlet = lax.stop_gradient(dirichlet)
+
+    def spread(state):
+        anchored, _, it = state
+        reached = anchored | jnp.any(pairs.moving & anchored[pairs.b], axis=1)
+        return reached, jnp.any(reached != anchored), it + 1
+
+    anchored, _, _ = lax.while_loop(
+        lambda s: s[1] & (s[2] < dirichlet.shape[0]), spread,
+        (dirichlet, jnp.array(True), jnp.array(0)))
+    return ~anchored
+
+
+def position_divergence(pairs: Pairs, sigma):
+    """``div r_a = -sum_b V_b r_ab . grad_a W_ab`` (V_b = 1/sigma_b; walls 1/sigma_a), [M].
+
+    About 2 (the dimension) for a full support and about 1 on a flat free surface; a
+    geometric measure of missing neighbours, independent of compression. Used to tell
+    *interior* particles (div r >= 1.5, the SPHinXsys threshold 0.75 x dim) when counting
+    false free-surface flags.
+    """
+    r_dot = jnp.sum(pairs.r_ab * pairs.grad_w, axis=-1)
+    return -(pairs.sum_moving(r_dot / pairs.gather(sigma)) + pairs.sum_wall(r_dot / sigma[:, None]))
+
+
+INTERIOR_DIVERGENCE = 1.5
+INTERIOR_GRADIENT = 0.3
+
+
+def kernel_gradient_sum(pairs: Pairs, sigma):
+    """``g_a = sum_b V_b grad_a W_ab`` [M, 2] 1/m (walls: mirror volume 1/sigma_a).
+
+    Zero for a full, symmetric support; about ``0.5/h``-``0.9/h`` on a free surface (it points
+    into the fluid)."""
+    volume = jnp.where(pairs.moving, 1.0 / pairs.gather(sigma), 0.0) + jnp.where(
+        pairs.wall, 1.0 / sigma[:, None], 0.0)
+    return jnp.sum(volume[..., None] * pairs.grad_w, axis=1)
+
+
+def interior(pairs: Pairs, sigma):
+    """Geometrically interior particles, [M] bool: ``div r >= 1.5`` and ``|g| h < 0.3``.
+
+    Independent of the density threshold, so it can audit it: a particle flagged free
+    surface while interior is a *false* flag (method.md T1). On the initial lattice every
+    particle of the top row and side has ``|g| h >= 0.53`` and every particle two rows in
+    ``<= 0.07`` (h = 1.3 dx)."""
+    g = kernel_gradient_sum(pairs, sigma)
+    g_norm = jnp.sqrt(jnp.sum(g * g, axis=-1))
+    return (position_divergence(pairs, sigma) >= INTERIOR_DIVERGENCE) & (
+        g_norm * pairs.h < INTERIOR_GRADIENT)

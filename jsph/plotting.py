@@ -1,0 +1,138 @@
+"""Plots: particle snapshots, front and column height vs experiment.
+
+matplotlib with the non-interactive Agg backend when no display is available; every
+function writes a PNG and returns the path.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import validation
+from .state import FLUID, SEDIMENT, WALL
+
+
+def _plt():
+    import matplotlib
+    if matplotlib.get_backend().lower() not in ("agg",) and not _interactive():
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _interactive():
+    import os
+    return bool(os.environ.get("DISPLAY")) or "ipykernel" in __import__("sys").modules
+
+
+def snapshot_grid(frames: dict, times, path, *, field="pressure", geometry=None, title=None):
+    """A grid of particle snapshots at the frames nearest to ``times`` (s), coloured by
+    ``field`` ('pressure' Pa, 'speed' m/s or 'phase'); walls grey."""
+    plt = _plt()
+    t = np.asarray(frames["t"])
+    kind = np.asarray(frames["kind"])
+    picks = [int(np.argmin(np.abs(t - ti))) for ti in times if ti <= t[-1] + 1e-9]
+    ncol = min(3, len(picks))
+    nrow = int(np.ceil(len(picks) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.3 * nrow), squeeze=False,
+                             constrained_layout=True)
+    moving = kind != WALL
+    if field == "pressure":
+        vmax = max(1.0, float(np.percentile(np.asarray(frames["pressure"])[:, moving], 99.5)))
+    for ax, k in zip(axes.ravel(), picks):
+        pos = np.asarray(frames["position"][k])
+        ax.scatter(pos[~moving, 0], pos[~moving, 1], s=2, c="0.6", marker="s", linewidths=0)
+        if field == "phase":
+            colors = np.where(kind[moving] == SEDIMENT, "#a0522d", "#1f77b4")
+            ax.scatter(pos[moving, 0], pos[moving, 1], s=3, c=colors, linewidths=0)
+        else:
+            if field == "speed":
+                value = np.linalg.norm(np.asarray(frames["velocity"][k])[moving], axis=1)
+                sc = ax.scatter(pos[moving, 0], pos[moving, 1], s=3, c=value, cmap="viridis",
+                                vmin=0, linewidths=0)
+                label = "speed [m/s]"
+            else:
+                value = np.asarray(frames["pressure"][k])[moving]
+                sc = ax.scatter(pos[moving, 0], pos[moving, 1], s=3, c=value, cmap="coolwarm",
+                                vmin=-0.2 * vmax, vmax=vmax, linewidths=0)
+                label = "pressure [Pa]"
+            fig.colorbar(sc, ax=ax, shrink=0.8, label=label)
+        ax.set_title(f"t = {t[k]:.2f} s")
+        ax.set_aspect("equal")
+        if geometry is not None:
+            ax.set_xlim(-3 * geometry.dx, geometry.tank_width + 3 * geometry.dx)
+            top = max(2.0 * geometry.column_height, float(pos[moving, 1].max()) + 0.02)
+            ax.set_ylim(-3 * geometry.dx, min(top, geometry.wall_height + 3 * geometry.dx))
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+    for ax in axes.ravel()[len(picks):]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def front_vs_experiment(series_or_curves, a, path, *, gravity=9.81, labels=None,
+                        datasets=("martin_moyce_table2", "martin_moyce_fig3", "koshizuka_oka_front"),
+                        time_shift=0.0):
+    """Front Z = x/a against T = t sqrt(2 g/a): simulations (list of (t, x_front) or one)
+    and the bundled experimental data on the same axes."""
+    plt = _plt()
+    curves = series_or_curves if isinstance(series_or_curves, list) else [series_or_curves]
+    labels = labels or ["jsph"] * len(curves)
+    fig, ax = plt.subplots(figsize=(6, 4.2), constrained_layout=True)
+    T_max = 0.0
+    for (t, x), label in zip(curves, labels):
+        T, Z = validation.dimensionless_front(t, x, a, gravity)
+        ax.plot(T + time_shift, Z, lw=1.6, label=label)
+        T_max = max(T_max, float(np.max(T)))
+    markers = iter("osd^v")
+    for name in datasets:
+        T_e, Z_e = validation.load(name)
+        keep = T_e <= T_max + 0.5
+        ax.plot(T_e[keep], Z_e[keep], next(markers), ms=5, mfc="none",
+                label=validation.DATASETS[name].label)
+    ax.set_xlabel(r"$T = t\sqrt{2g/a}$")
+    ax.set_ylabel(r"$Z = x_{front}/a$")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def height_vs_experiment(t, h_column, a, path, *, gravity=9.81, label="jsph"):
+    """Residual column height H = h/(2a) against tau = t sqrt(g/a), with Martin & Moyce Table 6."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4.2), constrained_layout=True)
+    tau, H = validation.dimensionless_height(t, h_column, a, gravity)
+    ax.plot(tau, H, lw=1.6, label=label)
+    tau_e, H_e = validation.load("martin_moyce_table6")
+    ax.plot(tau_e, H_e, "o", mfc="none", label=validation.DATASETS["martin_moyce_table6"].label)
+    ax.set_xlabel(r"$\tau = t\sqrt{g/a}$")
+    ax.set_ylabel(r"$H = h/(2a)$")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def time_series(series: dict, keys, path, *, title=None):
+    """Per-step diagnostics against time, one panel per key."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(keys), 1, figsize=(6.5, 1.8 * len(keys)), sharex=True,
+                             constrained_layout=True, squeeze=False)
+    for ax, key in zip(axes[:, 0], keys):
+        ax.plot(series["time"], series[key], lw=1)
+        ax.set_ylabel(key.replace("_", " "), fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t [s]")
+    if title:
+        fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

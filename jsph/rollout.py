@@ -1,0 +1,316 @@
+"""Rollouts: the production run (``simulate``) and the differentiable one (``rollout``).
+
+* :func:`rollout` -- ``lax.scan`` over a fixed number of steps with ``jax.checkpoint``
+  around each step (memory O(steps) carries, not activations); jit/vmap/grad-safe.
+* :func:`simulate` -- advances frame by frame: each chunk is one jitted
+  ``lax.while_loop`` that steps to the next frame time (the last step is clipped to hit
+  it exactly), records per-step diagnostics into a fixed buffer and stops at the first
+  fault. The host checks the fault word once per chunk -- never inside it -- and
+  re-allocates the neighbour list on overflow (redoing the chunk) or stops with a
+  :class:`SimulationError` naming the fault. Frames are handed to a callback as they are
+  produced, so an interrupted run keeps what it had.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time as _time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from . import diagnostics, neighbors
+from .state import FLUID, Params, Particles, Static
+from .step import make_step, phase_properties, reference_number_density
+
+# fault bits of the per-step fault word
+FAULT_OVERFLOW = 1        # neighbour capacity or cell capacity exceeded
+FAULT_DOMAIN = 2          # a particle left the binning grid / tank domain
+FAULT_NONFINITE = 4       # NaN or Inf in the state
+FAULT_CG = 8              # PPE solve hit the iteration cap
+FAULT_SKIN = 16           # a particle moved more than half the skin in one step
+FAULT_NAMES = {FAULT_OVERFLOW: "neighbour-list overflow", FAULT_DOMAIN: "particle left the domain",
+               FAULT_NONFINITE: "NaN/Inf in the state", FAULT_CG: "CG did not converge",
+               FAULT_SKIN: "particle moved more than half the neighbour skin in one step"}
+
+
+class SimulationError(RuntimeError):
+    """A run stopped on a fault; ``trajectory`` holds everything up to the last good frame."""
+
+    def __init__(self, message, *, fault: int, time: float, step: int, trajectory=None):
+        super().__init__(message)
+        self.fault, self.time, self.step, self.trajectory = fault, time, step, trajectory
+
+
+def describe_fault(fault: int) -> str:
+    return ", ".join(name for bit, name in FAULT_NAMES.items() if fault & bit) or "none"
+
+
+def make_advance(static: Static):
+    """Return ``advance(particles, params, t_stop) -> (particles, record, fault)``:
+    neighbour build + one step + per-step diagnostics (pure; jit/vmap/grad-safe)."""
+    step_fn = make_step(static)
+    grid = neighbors.make_grid(static.domain_lo, static.domain_hi, static.cutoff)
+    m = static.n_moving
+
+    def advance(particles: Particles, params: Params, t_stop=jnp.inf):
+        particles = phase_properties(particles, params, static.fluid_mass,
+                                     static.fluid_rest_density)
+        nbrs = neighbors.build(lax.stop_gradient(particles.position), n_rows=m,
+                               cutoff=static.cutoff, grid=grid, capacity=static.capacity,
+                               cell_capacity=static.cell_capacity)
+        new, info = step_fn(particles, nbrs, params, t_stop)
+        h = params.kappa * static.dx
+        counts = diagnostics.moving_neighbor_counts(new.position, nbrs.idx, m, 2.0 * h)
+        ke, pe = diagnostics.energy(new.position, new.velocity, new.mass, new.kind, params.gravity)
+        sigma0 = reference_number_density(params, static)
+        record = dict(
+            time=new.time, dt=info.dt, cg_iterations=info.cg_iterations,
+            cg_residual=info.cg_residual, n_free_surface=info.n_free_surface,
+            n_interior_flagged=info.n_interior_flagged, n_unanchored=info.n_unanchored,
+            front=diagnostics.front_position(new.position, new.kind, counts, static.dx),
+            column_height=diagnostics.column_height(new.position, new.kind, counts, static.dx,
+                                                    static.tank[0]),
+            kinetic_energy=ke, potential_energy=pe,
+            volume=diagnostics.volume(new.density, new.mass, m),
+            density_error=diagnostics.density_error(new.density, new.mass, sigma0, m,
+                                                    params.beta),
+            spray_fraction=diagnostics.spray_fraction(new.position, new.kind, nbrs.idx,
+                                                      static.dx),
+            max_speed=info.max_speed, max_pressure=info.max_pressure,
+            min_pressure=info.min_pressure, max_neighbors=jnp.max(nbrs.count))
+        finite = (jnp.all(jnp.isfinite(new.position)) & jnp.all(jnp.isfinite(new.velocity))
+                  & jnp.all(jnp.isfinite(new.pressure)))
+        pos = new.position[:m]
+        inside = jnp.all((pos > jnp.asarray(static.domain_lo)) & (pos < jnp.asarray(static.domain_hi)))
+        fault = (jnp.where(nbrs.overflow, FAULT_OVERFLOW, 0)
+                 | jnp.where(nbrs.out_of_domain | ~inside, FAULT_DOMAIN, 0)
+                 | jnp.where(finite, 0, FAULT_NONFINITE)
+                 | jnp.where(info.cg_iterations >= static.cg_maxiter, FAULT_CG, 0)
+                 | jnp.where(info.max_displacement > 0.5 * static.skin, FAULT_SKIN, 0))
+        return new, record, fault.astype(jnp.int32)
+
+    return advance
+
+
+def rollout(static: Static, particles: Particles, params: Params, n_steps: int, *,
+            checkpoint: bool = True):
+    """Differentiable fixed-length rollout: ``(final, records, faults)``.
+
+    ``records`` is a dict of per-step arrays [n_steps] (see :func:`make_advance`),
+    ``faults`` [n_steps] the fault words (check them: a gradient through a faulty run is
+    meaningless). Wrap in ``jax.jit`` with ``static`` and ``n_steps`` static.
+    """
+    advance = make_advance(static)
+
+    def body(p, _):
+        new, record, fault = advance(p, params)
+        return new, (record, fault)
+
+    if checkpoint:
+        body = jax.checkpoint(body)
+    final, (records, faults) = lax.scan(body, particles, None, length=n_steps)
+    return final, records, faults
+
+
+def _record_template(advance, particles, params):
+    shapes = jax.eval_shape(advance, particles, params, jnp.inf)[1]
+    return shapes
+
+
+def make_chunk(static: Static, buffer_steps: int):
+    """Jitted ``chunk(particles, params, t_target) -> (particles, records, count, fault)``."""
+    advance = make_advance(static)
+
+    def chunk(particles, params, t_target):
+        template = jax.eval_shape(advance, particles, params, t_target)[1]
+        buffer = jax.tree_util.tree_map(
+            lambda s: jnp.zeros((buffer_steps,) + s.shape, s.dtype), template)
+        eps = 8 * jnp.finfo(particles.position.dtype).eps * jnp.maximum(1.0, t_target)
+
+        def cond(carry):
+            p, _, k, fault = carry
+            return (p.time < t_target - eps) & (k < buffer_steps) & (fault == 0)
+
+        def body(carry):
+            p, buf, k, _ = carry
+            new, record, fault = advance(p, params, t_target)
+            keep = fault == 0
+            p = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), new, p)
+            buf = jax.tree_util.tree_map(lambda b, r: b.at[k].set(r), buf, record)
+            return p, buf, k + keep.astype(jnp.int32), fault
+
+        p, buf, k, fault = lax.while_loop(
+            cond, body, (particles, buffer, jnp.array(0, jnp.int32), jnp.array(0, jnp.int32)))
+        return p, buf, k, fault
+
+    return jax.jit(chunk)
+
+
+@dataclass
+class Trajectory:
+    """What a run produced (host numpy arrays).
+
+    Attributes:
+      frames: dict with ``t [F]``, ``position [F,N,2]``, ``velocity [F,N,2]``,
+        ``pressure [F,N]``, ``density [F,N]``, ``kind [N]``.
+      series: per-step diagnostics, dict of arrays [steps] (see :func:`make_advance`).
+      final: the last good :class:`Particles`.
+      compile_time_s, wall_time_s: compile and stepping wall time.
+      reallocations: list of (time, capacity, cell_capacity) neighbour re-allocations.
+      fault: 0 if the run completed, else the fault word; ``fault_message``.
+      static: the Static the run ended with (after re-allocations).
+    """
+    frames: dict
+    series: dict
+    final: Particles
+    compile_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    reallocations: list = field(default_factory=list)
+    fault: int = 0
+    fault_message: str = ""
+    static: Static | None = None
+    completed: bool = False
+
+    @property
+    def steps(self) -> int:
+        return int(len(self.series.get("time", [])))
+
+
+def _frame(p: Particles) -> dict:
+    return dict(t=float(p.time), position=np.asarray(p.position), velocity=np.asarray(p.velocity),
+                pressure=np.asarray(p.pressure), density=np.asarray(p.density))
+
+
+def _grow(static: Static) -> Static:
+    return static.replace(capacity=int(math.ceil(static.capacity * 1.5 / 8) * 8),
+                          cell_capacity=int(math.ceil(static.cell_capacity * 1.5)))
+
+
+def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
+             frame_interval: float | None = None, progress: bool = True,
+             on_frame: Callable | None = None, raise_on_fault: bool = True,
+             buffer_steps: int = 256, max_capacity: int = 512,
+             particles: Particles | None = None, should_stop: Callable | None = None):
+    """Run a scene to ``t_end`` and return ``(final_particles, trajectory)``.
+
+    Args:
+      scene: a :class:`jsph.scenes.Scene`.
+      params: parameters (default ``scene.params``).
+      t_end, frame_interval: s (defaults from the scene's config).
+      on_frame: called as ``on_frame(index, frame_dict, trajectory)`` for every frame
+        as soon as it exists (frame 0 is the initial state).
+      raise_on_fault: raise :class:`SimulationError` on a fault (else return with
+        ``trajectory.fault`` set).
+      particles: start state (default the scene's; used by resume).
+      should_stop: polled between chunks; True ends the run early (interruption).
+    """
+    cfg = scene.config
+    params = scene.params if params is None else params
+    t_end = cfg.time.t_end if t_end is None else float(t_end)
+    frame_interval = cfg.time.frame_interval if frame_interval is None else float(frame_interval)
+    static = scene.static
+    p = scene.particles if particles is None else particles
+    p = phase_properties(p, params, static.fluid_mass, static.fluid_rest_density)
+    t0 = float(p.time)
+    n_frames = int(math.floor((t_end + 1e-9) / frame_interval + 1e-9))
+    targets = [k * frame_interval for k in range(n_frames + 1) if k * frame_interval > t0 + 1e-12]
+    if not targets or targets[-1] < t_end - 1e-9:
+        targets.append(t_end)
+
+    traj = Trajectory(frames={k: [] for k in ("t", "position", "velocity", "pressure", "density")},
+                      series={}, final=p, static=static)
+    traj.frames["kind"] = np.asarray(p.kind)
+    series_chunks = []
+
+    def add_frame(particles):
+        f = _frame(particles)
+        for k, v in f.items():
+            traj.frames[k].append(v)
+        if on_frame is not None:
+            on_frame(len(traj.frames["t"]) - 1, f, traj)
+
+    if particles is None:
+        add_frame(p)
+
+    def compile_chunk(st):
+        fn = make_chunk(st, buffer_steps)
+        start = _time.perf_counter()
+        compiled = fn.lower(p, params, jnp.asarray(t_end, p.time.dtype)).compile()
+        traj.compile_time_s += _time.perf_counter() - start
+        return compiled
+
+    chunk = compile_chunk(static)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=round(t_end - t0, 6), unit="s sim", desc=scene.name,
+                   bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
+    wall_start = _time.perf_counter()
+    try:
+        eps = 8 * float(jnp.finfo(p.position.dtype).eps) * max(1.0, t_end)
+        for target in targets:
+            while float(p.time) < target - eps:
+                if should_stop is not None and should_stop():
+                    return _finish(traj, p, series_chunks, wall_start, bar, completed=False)
+                new, buf, count, fault = chunk(p, params, jnp.asarray(target, p.time.dtype))
+                fault = int(fault)
+                if fault & FAULT_OVERFLOW:
+                    grown = _grow(static)
+                    if grown.capacity > max_capacity:
+                        msg = (f"neighbour list overflow at t = {float(p.time):.4f} s with capacity "
+                               f"{static.capacity} (hard limit {max_capacity})")
+                        return _fail(traj, p, series_chunks, wall_start, bar, fault, msg,
+                                     raise_on_fault)
+                    traj.reallocations.append((float(p.time), grown.capacity, grown.cell_capacity))
+                    static = grown
+                    traj.static = static
+                    chunk = compile_chunk(static)
+                    continue  # redo the chunk from its start state with the larger list
+                count = int(count)
+                if count == 0 and not fault:
+                    break  # within round-off of the target (device and host agree on eps)
+                series_chunks.append(jax.tree_util.tree_map(lambda a: np.asarray(a[:count]), buf))
+                if bar is not None:
+                    bar.update(round(float(new.time) - float(p.time), 6))
+                p = new
+                if fault:
+                    msg = (f"run stopped at t = {float(p.time):.5f} s (step {int(p.step)}): "
+                           f"{describe_fault(fault)}")
+                    return _fail(traj, p, series_chunks, wall_start, bar, fault, msg,
+                                 raise_on_fault)
+            add_frame(p)
+    except KeyboardInterrupt:
+        _finish(traj, p, series_chunks, wall_start, bar, completed=False)
+        raise
+    return _finish(traj, p, series_chunks, wall_start, bar, completed=True)
+
+
+def _collect(series_chunks):
+    if not series_chunks:
+        return {}
+    keys = series_chunks[0].keys()
+    return {k: np.concatenate([c[k] for c in series_chunks]) for k in keys}
+
+
+def _finish(traj, p, series_chunks, wall_start, bar, *, completed):
+    traj.wall_time_s = _time.perf_counter() - wall_start
+    traj.series = _collect(series_chunks)
+    traj.final = p
+    traj.completed = completed
+    if bar is not None:
+        bar.close()
+    return p, traj
+
+
+def _fail(traj, p, series_chunks, wall_start, bar, fault, msg, raise_on_fault):
+    _finish(traj, p, series_chunks, wall_start, bar, completed=False)
+    traj.fault, traj.fault_message = fault, msg
+    if raise_on_fault:
+        raise SimulationError(msg, fault=fault, time=float(p.time), step=int(p.step),
+                              trajectory=traj)
+    return p, traj

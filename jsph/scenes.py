@@ -1,0 +1,147 @@
+"""Scenes -> initial (Particles, Params, Static).
+
+* dam break (Koshizuka & Oka 1996 / Martin & Moyce 1952 geometry; seed Table 1): a water
+  column ``column_width x column_height`` at the left of a tank ``tank_width`` wide;
+* hydrostatic tank: the column fills the tank (method.md T2).
+
+Particles sit on the lattice ``((i + 1/2) dx, (j + 1/2) dx)``; walls are ``wall_layers``
+layers of fixed particles on the same lattice below ``y = 0`` and outside ``x = 0`` and
+``x = tank_width``, ``wall_height`` high. Moving particles come first, walls last.
+Each particle's mass is ``rho0 dx^2`` (per unit depth) for c = 1; sediment scaling by c
+is applied inside the jitted step (:func:`jsph.step.phase_properties`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import kernels
+from .config import Config
+from .neighbors import estimate_capacity
+from .state import FLUID, WALL, Params, Particles, Static
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Scene geometry in metres (for diagnostics and plots)."""
+    column_width: float
+    column_height: float
+    tank_width: float
+    wall_height: float
+    dx: float
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything a run needs: initial particles, parameters, static config, geometry."""
+    name: str
+    particles: Particles
+    params: Params
+    static: Static
+    geometry: Geometry
+    fluid_mass: float
+    fluid_rest_density: float
+    config: Config
+
+    @property
+    def n_fluid(self) -> int:
+        return int(np.sum(np.asarray(self.particles.kind) == FLUID))
+
+    @property
+    def n_wall(self) -> int:
+        return int(np.sum(np.asarray(self.particles.kind) == WALL))
+
+    @property
+    def n_sediment(self) -> int:
+        return self.static.n_moving - self.n_fluid
+
+
+def _cells(length, dx):
+    return int(round(length / dx))
+
+
+def _lattice(nx, ny, dx, x0=0.0, y0=0.0):
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    return np.stack([x0 + (i.ravel() + 0.5) * dx, y0 + (j.ravel() + 0.5) * dx], axis=1)
+
+
+def wall_particles(tank_width, wall_height, dx, layers, lid=False):
+    """Bottom, left and right wall layers on the fluid lattice (and a lid at
+    ``y = wall_height`` if ``lid``), [Nw, 2] m."""
+    n_tank = _cells(tank_width, dx)
+    n_high = _cells(wall_height, dx)
+    bottom = _lattice(n_tank + 2 * layers, layers, dx, x0=-layers * dx, y0=-layers * dx)
+    left = _lattice(layers, n_high, dx, x0=-layers * dx)
+    right = _lattice(layers, n_high, dx, x0=n_tank * dx)
+    parts = [bottom, left, right]
+    if lid:
+        parts.append(_lattice(n_tank + 2 * layers, layers, dx, x0=-layers * dx, y0=n_high * dx))
+    return np.concatenate(parts)
+
+
+def build(config: Config) -> Scene:
+    """Build the scene described by ``config`` (see :mod:`jsph.config`)."""
+    s, ph, tm, sv = config.scene, config.physics, config.time, config.solver
+    dx = s.dx
+    width = s.tank_width if s.kind == "hydrostatic" else s.column_width
+    fluid = _lattice(_cells(width, dx), _cells(s.column_height, dx), dx)
+    if s.jitter > 0:
+        rng = np.random.default_rng(s.seed)
+        fluid = fluid + rng.uniform(-s.jitter, s.jitter, fluid.shape) * dx
+    walls = wall_particles(s.tank_width, s.wall_height, dx, s.wall_layers, lid=s.lid)
+    position = np.concatenate([fluid, walls])
+    n_moving, n = len(fluid), len(position)
+    kind = np.concatenate([np.full(n_moving, FLUID), np.full(len(walls), WALL)]).astype(np.int8)
+
+    dtype = jnp.float64 if sv.dtype == "float64" else jnp.float32
+    kappa_max = sv.kappa_max if sv.kappa_max is not None else ph.kappa
+    skin = 0.5 * dx
+    cutoff = 2.0 * kappa_max * dx + skin
+    capacity = sv.neighbor_capacity or max(16, estimate_capacity(
+        position, n_rows=n_moving, cutoff=cutoff, margin=1.5))
+    layers = s.wall_layers
+    margin = 2.0 * cutoff
+    height_scale = math.sqrt(2.0 * max(ph.gravity, 1e-12) * s.column_height)
+    static = Static(
+        n=n, n_moving=n_moving, dx=dx, kappa_max=kappa_max, capacity=capacity,
+        cell_capacity=int(max(8, math.ceil(1.6 * (cutoff / dx) ** 2))),
+        skin=skin,
+        domain_lo=(-layers * dx - margin, -layers * dx - margin),
+        domain_hi=(s.tank_width + layers * dx + margin,
+                   s.wall_height + (layers * dx if s.lid else 0.0) + margin),
+        tank=(0.0, s.tank_width, 0.0, _cells(s.wall_height, dx) * dx if s.lid else math.inf),
+        cg_tol=sv.cg_tol, cg_maxiter=sv.cg_maxiter, source=sv.source,
+        free_surface=sv.free_surface, mirror_walls=sv.mirror_walls, wall_guard=sv.wall_guard,
+        gravity_consistent_walls=sv.gravity_consistent_walls, tic_gradient=sv.tic_gradient,
+        cluster_dirichlet=sv.cluster_dirichlet, surface_doubling=sv.surface_doubling,
+        dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx, fluid_rest_density=ph.rho0)
+    params = Params(
+        c=ph.c, beta=ph.beta, kappa=ph.kappa, nu=ph.nu, gravity=ph.gravity,
+        courant=tm.courant, dt_max=tm.dt_max,
+        relaxation_time=(sv.relaxation_time if sv.relaxation_time is not None
+                         else 1.5 * dx / max(height_scale, 1e-12)),
+        art_visc=sv.artificial_viscosity,
+        sound_speed=sv.sound_speed if sv.sound_speed is not None else 10.0 * height_scale,
+        shifting=sv.shifting).astype(dtype)
+
+    fluid_mass = ph.rho0 * dx * dx
+    h = ph.kappa * dx
+    sigma0 = float(kernels.lattice_number_density(h, dx, layers=int(2 * kappa_max) + 2))
+    # hydrostatic initial pressure as the first warm start (the PPE re-solves it at step 1)
+    p0 = np.where(kind != WALL, ph.rho0 * ph.gravity
+                  * (s.column_height - position[:, 1]), 0.0)
+    particles = Particles(
+        position=jnp.asarray(position, dtype), velocity=jnp.zeros((n, 2), dtype),
+        pressure=jnp.asarray(np.maximum(p0, 0.0), dtype),
+        density=jnp.full((n,), fluid_mass * sigma0, dtype),
+        mass=jnp.full((n,), fluid_mass, dtype), rest_density=jnp.full((n,), ph.rho0, dtype),
+        kind=jnp.asarray(kind), acceleration=jnp.zeros((n, 2), dtype),
+        time=jnp.zeros((), dtype), step=jnp.zeros((), jnp.int32))
+    geometry = Geometry(column_width=width, column_height=s.column_height,
+                        tank_width=s.tank_width, wall_height=s.wall_height, dx=dx)
+    return Scene(name=s.kind, particles=particles, params=params, static=static,
+                 geometry=geometry, fluid_mass=fluid_mass, fluid_rest_density=ph.rho0,
+                 config=config)

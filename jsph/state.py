@@ -1,0 +1,195 @@
+"""Particle state, fittable parameters and static solver configuration.
+
+Three kinds of objects flow through a simulation (DESIGN.md §1):
+
+* :class:`Particles` -- arrays only, a pytree; changes every step.
+* :class:`Params` -- every float a user may fit, differentiate or sweep; a pytree
+  of scalar leaves, so ``jax.grad`` and ``jax.vmap`` work over it.
+* :class:`Static` -- everything that fixes array shapes or which code runs; frozen
+  and hashable, passed to ``jit`` as a static argument, never changed inside a run.
+
+Units are SI throughout: m, s, kg, Pa.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+
+#: particle kinds stored in ``Particles.kind`` (int8)
+FLUID = 0
+SEDIMENT = 1
+WALL = 2
+KIND_NAMES = {FLUID: "fluid", SEDIMENT: "sediment", WALL: "wall"}
+
+SOURCE_TERMS = ("density_invariant", "divergence_free", "mixed")
+FREE_SURFACE_MODES = ("hard", "soft")
+DTYPES = ("float32", "float64")
+
+
+def _register(cls, data_fields, meta_fields=()):
+    return jax.tree_util.register_dataclass(
+        cls, data_fields=list(data_fields), meta_fields=list(meta_fields))
+
+
+@dataclass(frozen=True)
+class Particles:
+    """State of all N particles (fluid, sediment and wall).
+
+    Attributes:
+      position: [N, 2] m.
+      velocity: [N, 2] m/s.
+      pressure: [N] Pa (last solved pressure; the PPE warm start).
+      density: [N] kg/m^3, ``rho_a = m_a sigma_a`` from the last step.
+      mass: [N] kg per unit depth, for c = 1 (sediment scaling by ``Params.c`` is
+        applied inside the jitted step, see :func:`jsph.step.phase_mass`).
+      rest_density: [N] kg/m^3, nominal reference density for c = 1.
+      kind: [N] int8, FLUID / SEDIMENT / WALL.
+      acceleration: [N, 2] m/s^2, total acceleration of the last step (force criterion).
+      time: [] s.
+      step: [] int32, steps taken.
+    """
+    position: jax.Array
+    velocity: jax.Array
+    pressure: jax.Array
+    density: jax.Array
+    mass: jax.Array
+    rest_density: jax.Array
+    kind: jax.Array
+    acceleration: jax.Array
+    time: jax.Array
+    step: jax.Array
+
+    @property
+    def n(self) -> int:
+        return self.position.shape[-2]
+
+    def replace(self, **changes) -> "Particles":
+        return dataclasses.replace(self, **changes)
+
+
+_register(Particles, [f.name for f in dataclasses.fields(Particles)])
+
+
+@dataclass(frozen=True)
+class Params:
+    """Fittable / sweepable scalars (float leaves only).
+
+    Attributes:
+      c: sediment-to-fluid mass and density ratio (seed eqs. 21-22), > 0.
+      beta: free-surface threshold, ``sigma* < beta sigma0`` (seed eq. 8).
+      kappa: smoothing-length ratio, ``h = kappa dx`` (seed eq. 7); must not
+        exceed ``Static.kappa_max``.
+      nu: kinematic viscosity of the fluid, m^2/s.
+      gravity: magnitude of gravity acting in -y, m/s^2.
+      courant: Courant number on the particle spacing, ``dt <= courant dx / |u|max``.
+      dt_max: upper bound on the time step, s.
+      relaxation_time: density-error relaxation time of the mixed source, s
+        (``(sigma0 - sigma*) / (sigma0 tau^2)``); see :mod:`jsph.physics.ppe`.
+      art_visc: Monaghan artificial-viscosity coefficient alpha between approaching
+        fluid pairs (0 switches it off).
+      sound_speed: reference speed in the artificial viscosity, m/s.
+      shifting: Fickian shifting coefficient A (Lind et al. 2012), 0 = off.
+    """
+    c: jax.Array = 1.0
+    beta: jax.Array = 0.95
+    kappa: jax.Array = 1.3
+    nu: jax.Array = 1.0e-6
+    gravity: jax.Array = 9.81
+    courant: jax.Array = 0.1
+    dt_max: jax.Array = 1.0e-3
+    relaxation_time: jax.Array = 4.0e-3
+    art_visc: jax.Array = 0.1
+    sound_speed: jax.Array = 24.0
+    shifting: jax.Array = 1.0
+
+    def replace(self, **changes) -> "Params":
+        return dataclasses.replace(self, **changes)
+
+    def astype(self, dtype) -> "Params":
+        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
+
+
+_register(Params, [f.name for f in dataclasses.fields(Params)])
+
+
+@dataclass(frozen=True)
+class Static:
+    """Shape- and code-path-fixing configuration (hashable; a jit static argument).
+
+    Attributes:
+      n: total particle count N.
+      n_moving: number of moving (fluid + sediment) particles M; they are stored first,
+        walls last.
+      dx: initial particle spacing, m.
+      kappa_max: largest kappa the neighbour list supports (sets the cutoff).
+      capacity: neighbour slots per particle K.
+      cell_capacity: particle slots per binning cell.
+      skin: Verlet skin added to the cutoff, m.
+      domain_lo, domain_hi: (x, y) corners of the binning grid, m; particles outside
+        are reported (never silently dropped).
+      tank: (x_left, x_right, y_bottom, y_lid) wall planes of the tank, m (y_lid = inf: open).
+      cg_tol: relative residual tolerance of the PPE solve.
+      cg_maxiter: CG iteration cap.
+      source: PPE source term, one of ``SOURCE_TERMS``.
+      free_surface: ``"hard"`` threshold or ``"soft"`` sigmoid indicator.
+      soft_width: width k of the soft indicator in units of sigma0.
+      mirror_walls: hydrostatic-mirror Neumann walls (method.md §1.3 A); False
+        gives the literal ``P_w = P_a`` treatment.
+      wall_guard: zero the wall-normal inward velocity within ``0.25 dx`` of a wall.
+      gravity_consistent_walls: walls follow the gravity predictor when rho* and
+        div u* are evaluated (method.md §7).
+      tic_gradient: tensile-instability control pressure gradient.
+      cluster_dirichlet: free-floating clusters without a free-surface node get P = 0.
+      surface_doubling: mirror-particle doubling of the free-surface gradient (eqs. 10-11).
+      dtype: ``"float32"`` or ``"float64"``.
+      fluid_mass: mass of a fluid particle, kg per unit depth (``rho0 dx^2``).
+      fluid_rest_density: rho0 of the fluid, kg/m^3.
+    """
+    n: int
+    n_moving: int
+    dx: float
+    kappa_max: float = 1.3
+    capacity: int = 40
+    cell_capacity: int = 16
+    skin: float = 0.0
+    domain_lo: tuple = (0.0, 0.0)
+    domain_hi: tuple = (1.0, 1.0)
+    tank: tuple = (0.0, 1.0, 0.0, float("inf"))
+    cg_tol: float = 1.0e-6
+    cg_maxiter: int = 1000
+    source: str = "mixed"
+    free_surface: str = "hard"
+    soft_width: float = 0.01
+    mirror_walls: bool = True
+    wall_guard: bool = True
+    gravity_consistent_walls: bool = True
+    tic_gradient: bool = True
+    cluster_dirichlet: bool = True
+    surface_doubling: bool = True
+    dtype: str = "float32"
+    fluid_mass: float = 0.064
+    fluid_rest_density: float = 1000.0
+
+    def __post_init__(self):
+        if self.source not in SOURCE_TERMS:
+            raise ValueError(f"Static.source = {self.source!r}; allowed: {SOURCE_TERMS}")
+        if self.free_surface not in FREE_SURFACE_MODES:
+            raise ValueError(
+                f"Static.free_surface = {self.free_surface!r}; allowed: {FREE_SURFACE_MODES}")
+        if self.dtype not in DTYPES:
+            raise ValueError(f"Static.dtype = {self.dtype!r}; allowed: {DTYPES}")
+
+    @property
+    def cutoff(self) -> float:
+        """Neighbour-search radius: kernel support ``2 kappa_max dx`` plus skin, m."""
+        return 2.0 * self.kappa_max * self.dx + self.skin
+
+    @property
+    def float_dtype(self):
+        return jnp.float64 if self.dtype == "float64" else jnp.float32
+
+    def replace(self, **changes) -> "Static":
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,196 @@
+"""One ISPH step: the seed paper's predictor-corrector (eqs. 12-20), composed from physics/.
+
+    prediction   u*_a = u^n_a + dt (g + nu lap u + artificial viscosity)    (12)-(13)
+                 r*_a = r^n_a + dt u*_a                                       (14)
+    density      sigma*_a = sum_b W(r*_ab), rho*_a = m_a sigma*_a             (summation)
+    surface      sigma*_a < beta sigma0  ->  P_a = 0                          (8)
+    PPE          div(grad P / rho*)_a = s_a  (Shao's Laplacian, CG)           (17)-(18)
+    correction   u^{n+1}_a = u*_a - dt (grad P / rho*)_a                      (16), (19)
+    position     r^{n+1}_a = r^n_a + dt (u^n_a + u^{n+1}_a) / 2               (20)
+
+plus the stabilising additions the defaults switch on (README, "Changes to the seed
+method"): hydrostatic-mirror walls with a gravity-consistent predictor and a kinematic
+guard, the mixed source with a fixed relaxation time, the TIC pressure gradient,
+free-floating clusters made Dirichlet, artificial viscosity between approaching fluid
+pairs, Fickian shifting. Each is a :class:`~jsph.state.Static` switch or a
+:class:`~jsph.state.Params` coefficient (0 = off), so the literal seed scheme remains
+selectable.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from . import kernels
+from .neighbors import NeighborList, max_displacement
+from .pairs import pair_geometry
+from .physics import density, ppe, pressure, shifting, surface, viscosity, walls
+from .state import SEDIMENT, Params, Particles, Static
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """Per-step diagnostics (all scalars)."""
+    dt: jax.Array
+    cg_iterations: jax.Array
+    cg_residual: jax.Array
+    n_free_surface: jax.Array
+    n_unanchored: jax.Array
+    n_interior_flagged: jax.Array
+    max_displacement: jax.Array
+    max_speed: jax.Array
+    max_pressure: jax.Array
+    min_pressure: jax.Array
+
+
+jax.tree_util.register_dataclass(
+    StepInfo, data_fields=list(StepInfo.__dataclass_fields__), meta_fields=[])
+
+
+def phase_properties(particles: Particles, params: Params, fluid_mass, fluid_rest_density):
+    """Per-particle mass and rest density from c (seed eqs. 21-22): sediment
+    ``m_s = c m_f``, ``rho_s = c rho_f``; computed inside jit so c is differentiable."""
+    sediment = particles.kind == SEDIMENT
+    mass = jnp.where(sediment, params.c * fluid_mass, particles.mass)
+    rest = jnp.where(sediment, params.c * fluid_rest_density, particles.rest_density)
+    return particles.replace(mass=mass.astype(particles.mass.dtype),
+                             rest_density=rest.astype(particles.rest_density.dtype))
+
+
+def reference_number_density(params: Params, static: Static):
+    """``sigma0(h)`` of the full-support lattice, 1/m^2 (differentiable in kappa)."""
+    h = params.kappa * static.dx
+    return kernels.lattice_number_density(h, static.dx, layers=int(2 * static.kappa_max) + 2)
+
+
+def time_step(particles: Particles, params: Params, static: Static, t_stop=jnp.inf):
+    """``dt = min(courant dx/|u|max, dt_max, 0.25 sqrt(h/|a|max), 0.125 h^2/nu_eff, t_stop - t)``.
+
+    Courant on the particle spacing (seed Table 1), the force criterion on the last
+    step's acceleration, and the viscous limit including the artificial viscosity
+    ``nu_av = alpha c h / 8``. Returns [] s.
+    """
+    m = static.n_moving
+    h = params.kappa * static.dx
+    u_max = jnp.max(kernels.safe_norm(particles.velocity[:m]))
+    a_max = jnp.max(kernels.safe_norm(particles.acceleration[:m]))
+    big = jnp.asarray(jnp.inf, particles.position.dtype)
+    dt_courant = jnp.where(u_max > 0, params.courant * static.dx / jnp.where(u_max > 0, u_max, 1.0), big)
+    dt_force = jnp.where(a_max > 0, 0.25 * jnp.sqrt(h / jnp.where(a_max > 0, a_max, 1.0)), big)
+    nu_eff = params.nu + params.art_visc * params.sound_speed * h / 8.0
+    dt_visc = 0.125 * h * h / nu_eff
+    dt = jnp.minimum(jnp.minimum(dt_courant, dt_force), jnp.minimum(dt_visc, params.dt_max))
+    return jnp.minimum(dt, t_stop - particles.time)
+
+
+def make_step(static: Static):
+    """Return ``step_fn(particles, neighbors, params, t_stop=inf) -> (particles, StepInfo)``.
+
+    Pure and jit/vmap/grad-safe. ``neighbors`` must be built at ``particles.position``
+    with ``static.cutoff`` (see :mod:`jsph.neighbors`); ``t_stop`` [s] clips the time step
+    so that output times are hit exactly.
+    """
+    m = static.n_moving
+    dx = static.dx
+
+    def step_fn(particles: Particles, neighbors: NeighborList, params: Params, t_stop=jnp.inf):
+        dtype = particles.position.dtype
+        dt = time_step(particles, params, static, t_stop)
+        h = params.kappa * dx
+        sigma0 = reference_number_density(params, static)
+        gravity_vec = jnp.stack([jnp.zeros_like(params.gravity), -params.gravity]).astype(dtype)
+
+        position, velocity = particles.position, particles.velocity
+        r_n, u_n = position[:m], velocity[:m]
+        mass = particles.mass[:m]
+        rho_n = particles.density[:m]
+
+        # -- prediction (eqs. 12-14): gravity, laminar and artificial viscosity at r^n
+        pairs_n = pair_geometry(r_n, position, neighbors.idx, h)
+        accel = gravity_vec + viscosity.laminar(pairs_n, u_n, rho_n, mass, params.nu)
+        accel = accel + viscosity.artificial(pairs_n, u_n, rho_n, mass, params.art_visc,
+                                             params.sound_speed)
+        u_star = u_n + dt * accel
+        r_star = r_n + dt * u_star
+
+        # -- predicted configuration: density by summation, free surface (eq. 8)
+        wall_position = position[m:]
+        wall_velocity = jnp.zeros((2,), dtype)
+        if static.gravity_consistent_walls:
+            wall_position = walls.gravity_shift(wall_position, params.gravity, dt)
+            wall_velocity = dt * gravity_vec
+        pairs_s = pair_geometry(r_star, jnp.concatenate([r_star, wall_position]),
+                                neighbors.idx, h)
+        sigma_star = density.number_density(pairs_s)
+        rho_star = mass * sigma_star
+        surf = surface.indicator(sigma_star, sigma0, params.beta, mode=static.free_surface,
+                                 width=static.soft_width)
+        flagged = surf > 0.5
+        dirichlet = surf
+        loose = jnp.zeros_like(flagged)
+        if static.cluster_dirichlet:
+            loose = surface.unanchored(pairs_s, flagged)
+            dirichlet = jnp.maximum(surf, loose.astype(dtype))
+
+        # -- PPE (eqs. 17-18)
+        div_u = ppe.velocity_divergence(pairs_s, u_star, sigma_star, wall_velocity)
+        source = ppe.source_term(static.source, div_u_star=div_u, sigma_star=sigma_star,
+                                 sigma0=sigma0, dt=dt, relaxation_time=params.relaxation_time)
+        if static.mirror_walls:
+            jump = walls.mirror_pressure_jump(pairs_s, rho_star, params.gravity)
+        else:
+            jump = jnp.zeros_like(pairs_s.w)
+        p_new, info = ppe.solve(pairs_s, density=rho_star, mass=mass, source=source,
+                                wall_jump=jump, dirichlet=dirichlet,
+                                pressure_guess=particles.pressure[:m],
+                                tol=static.cg_tol, maxiter=static.cg_maxiter)
+
+        # -- correction (eqs. 16, 19) with free-surface mirror doubling (eqs. 10-11)
+        grad_p = pressure.gradient(pairs_s, pressure=p_new, density=rho_star, mass=mass,
+                                   wall_jump=jump, tic=static.tic_gradient)
+        if static.surface_doubling:
+            grad_p = grad_p * pressure.surface_doubling(surf, sigma_star, sigma0)[:, None]
+        u_new = u_star - dt * grad_p
+
+        # -- position (eq. 20), with the kinematic wall guard
+        u_old = u_n
+        if static.wall_guard:
+            u_new = walls.guard(r_n, u_new, static.tank, dx)
+            u_old = walls.guard(r_n, u_n, static.tank, dx)
+        r_new = r_n + 0.5 * dt * (u_old + u_new)
+
+        # -- Fickian shifting at r^{n+1} (optional; A = 0 switches it off)
+        pairs_new = pair_geometry(r_new, jnp.concatenate([r_new, position[m:]]),
+                                  neighbors.idx, h)
+        sigma_new = density.number_density(pairs_new)
+        near_surface = flagged | jnp.any(pairs_new.moving & flagged[pairs_new.b], axis=1)
+        delta = shifting.shift(pairs_new, sigma=sigma_new, velocity=u_new,
+                               near_surface=near_surface, coefficient=params.shifting,
+                               dt=dt, dx=dx)
+        if static.wall_guard:
+            delta = walls.guard(r_new, delta, static.tank, dx)
+        r_new = r_new + delta
+
+        new = particles.replace(
+            position=position.at[:m].set(r_new.astype(dtype)),
+            velocity=velocity.at[:m].set(u_new.astype(dtype)),
+            pressure=particles.pressure.at[:m].set(p_new.astype(dtype)),
+            density=particles.density.at[:m].set((mass * sigma_new).astype(dtype)),
+            acceleration=particles.acceleration.at[:m].set(((u_new - u_n) / dt).astype(dtype)),
+            time=particles.time + dt,
+            step=particles.step + 1,
+        )
+        step_info = StepInfo(
+            dt=dt, cg_iterations=info.iterations, cg_residual=info.residual,
+            n_free_surface=jnp.sum(flagged).astype(jnp.int32),
+            n_unanchored=jnp.sum(loose).astype(jnp.int32),
+            n_interior_flagged=jnp.sum(
+                flagged & surface.interior(pairs_s, sigma_star)).astype(jnp.int32),
+            max_displacement=max_displacement(new.position, neighbors),
+            max_speed=jnp.max(kernels.safe_norm(u_new)),
+            max_pressure=jnp.max(p_new), min_pressure=jnp.min(p_new))
+        return new, step_info
+
+    return step_fn
