@@ -240,9 +240,6 @@ def _check_consistency(config: Config):
     if config.time.frame_interval > config.time.t_end:
         raise ConfigError(f"time.frame_interval = {config.time.frame_interval!r}: must not exceed "
                           f"time.t_end = {config.time.t_end!r}")
-    for t in config.output.snapshot_times:
-        if t > config.time.t_end + 1e-12:
-            raise ConfigError(f"output.snapshot_times: {t!r} is after time.t_end = {config.time.t_end!r}")
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:

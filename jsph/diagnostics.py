@@ -11,6 +11,9 @@ Definitions (also in the README):
 * **spray**: fluid particles with fewer than 2 fluid neighbours within 1.5 dx.
 * **volume** [m^2]: ``sum_a 1/sigma_a`` over moving particles.
 * **energy** [J per unit depth]: kinetic ``sum m |u|^2 / 2`` + potential ``sum m g y``.
+* **density error** (computed in the step): ``max |sigma*_a / sigma0 - 1|`` over
+  geometrically interior particles (:func:`jsph.physics.surface.interior`), so kernel
+  truncation at the surface is not counted as compression.
 """
 from __future__ import annotations
 
@@ -71,10 +74,3 @@ def energy(position, velocity, mass, kind, gravity):
 def volume(density, mass, n_moving):
     """``sum 1/sigma_a = sum m_a / rho_a`` over moving particles, m^2 per unit depth."""
     return jnp.sum(mass[:n_moving] / density[:n_moving])
-
-
-def density_error(density, mass, sigma0, n_moving, beta):
-    """Max relative density error ``|sigma_a / sigma0 - 1|`` over non-surface moving particles."""
-    ratio = density[:n_moving] / (mass[:n_moving] * sigma0)
-    interior = ratio >= beta
-    return jnp.max(jnp.where(interior, jnp.abs(ratio - 1.0), 0.0))

@@ -67,7 +67,6 @@ def make_advance(static: Static):
         h = params.kappa * static.dx
         counts = diagnostics.moving_neighbor_counts(new.position, nbrs.idx, m, 2.0 * h)
         ke, pe = diagnostics.energy(new.position, new.velocity, new.mass, new.kind, params.gravity)
-        sigma0 = reference_number_density(params, static)
         record = dict(
             time=new.time, dt=info.dt, cg_iterations=info.cg_iterations,
             cg_residual=info.cg_residual, n_free_surface=info.n_free_surface,
@@ -77,8 +76,7 @@ def make_advance(static: Static):
                                                     static.tank[0]),
             kinetic_energy=ke, potential_energy=pe,
             volume=diagnostics.volume(new.density, new.mass, m),
-            density_error=diagnostics.density_error(new.density, new.mass, sigma0, m,
-                                                    params.beta),
+            density_error=info.density_error,
             spray_fraction=diagnostics.spray_fraction(new.position, new.kind, nbrs.idx,
                                                       static.dx),
             max_speed=info.max_speed, max_pressure=info.max_pressure,

@@ -132,7 +132,7 @@ def build(config: Config) -> Scene:
     sigma0 = float(kernels.lattice_number_density(h, dx, layers=int(2 * kappa_max) + 2))
     # hydrostatic initial pressure as the first warm start (the PPE re-solves it at step 1)
     p0 = np.where(kind != WALL, ph.rho0 * ph.gravity
-                  * (s.column_height - position[:, 1]), 0.0)
+                  * (_cells(s.column_height, dx) * dx - position[:, 1]), 0.0)
     particles = Particles(
         position=jnp.asarray(position, dtype), velocity=jnp.zeros((n, 2), dtype),
         pressure=jnp.asarray(np.maximum(p0, 0.0), dtype),
@@ -140,7 +140,9 @@ def build(config: Config) -> Scene:
         mass=jnp.full((n,), fluid_mass, dtype), rest_density=jnp.full((n,), ph.rho0, dtype),
         kind=jnp.asarray(kind), acceleration=jnp.zeros((n, 2), dtype),
         time=jnp.zeros((), dtype), step=jnp.zeros((), jnp.int32))
-    geometry = Geometry(column_width=width, column_height=s.column_height,
+    # the lattice realises the column as whole cells: a = nx dx (0.144 m for 0.146 at dx 0.008)
+    geometry = Geometry(column_width=_cells(width, dx) * dx,
+                        column_height=_cells(s.column_height, dx) * dx,
                         tank_width=s.tank_width, wall_height=s.wall_height, dx=dx)
     return Scene(name=s.kind, particles=particles, params=params, static=static,
                  geometry=geometry, fluid_mass=fluid_mass, fluid_rest_density=ph.rho0,

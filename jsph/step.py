@@ -39,6 +39,7 @@ class StepInfo:
     n_free_surface: jax.Array
     n_unanchored: jax.Array
     n_interior_flagged: jax.Array
+    density_error: jax.Array
     max_displacement: jax.Array
     max_speed: jax.Array
     max_pressure: jax.Array
@@ -182,12 +183,13 @@ def make_step(static: Static):
             time=particles.time + dt,
             step=particles.step + 1,
         )
+        inner = surface.interior(pairs_s, sigma_star)
         step_info = StepInfo(
             dt=dt, cg_iterations=info.iterations, cg_residual=info.residual,
             n_free_surface=jnp.sum(flagged).astype(jnp.int32),
             n_unanchored=jnp.sum(loose).astype(jnp.int32),
-            n_interior_flagged=jnp.sum(
-                flagged & surface.interior(pairs_s, sigma_star)).astype(jnp.int32),
+            n_interior_flagged=jnp.sum(flagged & inner).astype(jnp.int32),
+            density_error=jnp.max(jnp.where(inner, jnp.abs(sigma_star / sigma0 - 1.0), 0.0)),
             max_displacement=max_displacement(new.position, neighbors),
             max_speed=jnp.max(kernels.safe_norm(u_new)),
             max_pressure=jnp.max(p_new), min_pressure=jnp.min(p_new))

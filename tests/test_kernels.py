@@ -142,14 +142,15 @@ def test_continuity_at_q1_and_q2(dtype, h):
     below = jnp.nextafter(hh, jnp.asarray(0.0, dtype))
     above = jnp.nextafter(hh, jnp.asarray(np.inf, dtype))
     d2w = jax.jit(jax.grad(DW))
-    for f, exact in ((kernels.w, 0.25 * sigma), (kernels.dw_dr, -0.75 * sigma / h),
+    for f, exact in ((W, 0.25 * sigma), (DW, -0.75 * sigma / h),
                      (d2w, 1.5 * sigma / h**2)):
         lo, mid, hi = (float(f(x, hh)) for x in (below, hh, above))
         for v in (lo, mid, hi):
             assert v == pytest.approx(exact, rel=rtol)
-    # at q = 2 the kernel and its slope go to zero continuously
+    # at q = 2 the kernel and its slope go to zero continuously:
+    # at q = 2 - 2e-3, W = sigma (2e-3)^3 / 4 = 2e-9 sigma, dW/dr = -3e-6 sigma / h
     just_in = jnp.asarray(2.0 * h * (1.0 - 1e-3), dtype)
-    assert 0.0 < float(W(just_in, hh)) < 1e-8 * sigma * 1e2
+    assert 0.0 < float(W(just_in, hh)) < 1e-8 * sigma
     assert abs(float(DW(just_in, hh))) < 1e-5 * sigma / h
 
 
