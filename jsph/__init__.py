@@ -5,18 +5,18 @@ Public API (everything else is internal)::
     import jsph
     scene = jsph.build_scene(jsph.load_config("configs/dam_break.toml"))
     final, traj = jsph.simulate(scene, t_end=1.0)
-    final, records, faults = jsph.rollout(scene.static, scene.particles, scene.params, 200)
+    final, records, faults = jsph.unroll(scene.static, scene.particles, scene.params, 200)
 """
 from .config import Config, ConfigError, load as load_config, loads as loads_config
 from .neighbors import NeighborList
-from .rollout import SimulationError, Trajectory, make_advance, rollout, simulate
+from .rollout import SimulationError, Trajectory, make_advance, simulate, unroll
 from .scenes import Scene, build as build_scene
 from .state import FLUID, SEDIMENT, WALL, Params, Particles, Static
 from .step import StepInfo, make_step
 
 __all__ = [
     "Config", "ConfigError", "load_config", "loads_config", "NeighborList", "SimulationError",
-    "Trajectory", "make_advance", "rollout", "simulate", "Scene", "build_scene", "FLUID",
+    "Trajectory", "make_advance", "simulate", "unroll", "Scene", "build_scene", "FLUID",
     "SEDIMENT", "WALL", "Params", "Particles", "Static", "StepInfo", "make_step",
 ]
 __version__ = "0.1.0"

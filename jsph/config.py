@@ -87,6 +87,7 @@ class SolverConfig:
     tic_gradient: bool = _spec(True, doc="tensile-instability-control gradient")
     cluster_dirichlet: bool = _spec(True, doc="free-floating clusters get P = 0")
     surface_doubling: bool = _spec(True, doc="mirror doubling of the surface gradient")
+    surface_geometry_check: bool = _spec(True, doc="flag free surface only where the support is geometrically open")
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Rollouts: the production run (``simulate``) and the differentiable one (``rollout``).
 
-* :func:`rollout` -- ``lax.scan`` over a fixed number of steps with ``jax.checkpoint``
+* :func:`unroll` -- ``lax.scan`` over a fixed number of steps with ``jax.checkpoint``
   around each step (memory O(steps) carries, not activations); jit/vmap/grad-safe.
 * :func:`simulate` -- advances frame by frame: each chunk is one jitted
   ``lax.while_loop`` that steps to the next frame time (the last step is clipped to hit
@@ -70,7 +70,8 @@ def make_advance(static: Static):
         record = dict(
             time=new.time, dt=info.dt, cg_iterations=info.cg_iterations,
             cg_residual=info.cg_residual, n_free_surface=info.n_free_surface,
-            n_interior_flagged=info.n_interior_flagged, n_unanchored=info.n_unanchored,
+            n_interior_flagged=info.n_interior_flagged,
+            n_interior_low_density=info.n_interior_low_density, n_unanchored=info.n_unanchored,
             front=diagnostics.front_position(new.position, new.kind, counts, static.dx),
             column_height=diagnostics.column_height(new.position, new.kind, counts, static.dx,
                                                     static.tank[0]),
@@ -95,7 +96,7 @@ def make_advance(static: Static):
     return advance
 
 
-def rollout(static: Static, particles: Particles, params: Params, n_steps: int, *,
+def unroll(static: Static, particles: Particles, params: Params, n_steps: int, *,
             checkpoint: bool = True):
     """Differentiable fixed-length rollout: ``(final, records, faults)``.
 

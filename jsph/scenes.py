@@ -117,6 +117,7 @@ def build(config: Config) -> Scene:
         free_surface=sv.free_surface, mirror_walls=sv.mirror_walls, wall_guard=sv.wall_guard,
         gravity_consistent_walls=sv.gravity_consistent_walls, tic_gradient=sv.tic_gradient,
         cluster_dirichlet=sv.cluster_dirichlet, surface_doubling=sv.surface_doubling,
+        surface_geometry_check=sv.surface_geometry_check,
         dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx, fluid_rest_density=ph.rho0)
     params = Params(
         c=ph.c, beta=ph.beta, kappa=ph.kappa, nu=ph.nu, gravity=ph.gravity,

@@ -144,6 +144,9 @@ class Static:
       tic_gradient: tensile-instability control pressure gradient.
       cluster_dirichlet: free-floating clusters without a free-surface node get P = 0.
       surface_doubling: mirror-particle doubling of the free-surface gradient (eqs. 10-11).
+      surface_geometry_check: a particle below the density threshold is flagged free
+        surface only if it is not geometrically interior (position divergence and
+        kernel-gradient sum, :func:`jsph.physics.surface.interior`).
       dtype: ``"float32"`` or ``"float64"``.
       fluid_mass: mass of a fluid particle, kg per unit depth (``rho0 dx^2``).
       fluid_rest_density: rho0 of the fluid, kg/m^3.
@@ -169,6 +172,7 @@ class Static:
     tic_gradient: bool = True
     cluster_dirichlet: bool = True
     surface_doubling: bool = True
+    surface_geometry_check: bool = True
     dtype: str = "float32"
     fluid_mass: float = 0.064
     fluid_rest_density: float = 1000.0

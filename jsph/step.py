@@ -39,6 +39,7 @@ class StepInfo:
     n_free_surface: jax.Array
     n_unanchored: jax.Array
     n_interior_flagged: jax.Array
+    n_interior_low_density: jax.Array
     density_error: jax.Array
     max_displacement: jax.Array
     max_speed: jax.Array
@@ -128,6 +129,10 @@ def make_step(static: Static):
         rho_star = mass * sigma_star
         surf = surface.indicator(sigma_star, sigma0, params.beta, mode=static.free_surface,
                                  width=static.soft_width)
+        inner = surface.interior(pairs_s, sigma_star)
+        low_density = surf > 0.5
+        if static.surface_geometry_check:
+            surf = jnp.where(inner, 0.0, surf)
         flagged = surf > 0.5
         dirichlet = surf
         loose = jnp.zeros_like(flagged)
@@ -140,7 +145,11 @@ def make_step(static: Static):
         source = ppe.source_term(static.source, div_u_star=div_u, sigma_star=sigma_star,
                                  sigma0=sigma0, dt=dt, relaxation_time=params.relaxation_time)
         if static.mirror_walls:
-            jump = walls.mirror_pressure_jump(pairs_s, rho_star, params.gravity)
+            horizontal = jnp.concatenate([jnp.zeros((m,), bool),
+                                          walls.is_horizontal(position[m:], static.tank)])
+            n_all = position.shape[0]
+            horizontal_pair = horizontal[jnp.minimum(neighbors.idx, n_all - 1)]
+            jump = walls.mirror_pressure_jump(pairs_s, rho_star, params.gravity, horizontal_pair)
         else:
             jump = jnp.zeros_like(pairs_s.w)
         p_new, info = ppe.solve(pairs_s, density=rho_star, mass=mass, source=source,
@@ -183,12 +192,12 @@ def make_step(static: Static):
             time=particles.time + dt,
             step=particles.step + 1,
         )
-        inner = surface.interior(pairs_s, sigma_star)
         step_info = StepInfo(
             dt=dt, cg_iterations=info.iterations, cg_residual=info.residual,
             n_free_surface=jnp.sum(flagged).astype(jnp.int32),
             n_unanchored=jnp.sum(loose).astype(jnp.int32),
             n_interior_flagged=jnp.sum(flagged & inner).astype(jnp.int32),
+            n_interior_low_density=jnp.sum(low_density & inner).astype(jnp.int32),
             density_error=jnp.max(jnp.where(inner, jnp.abs(sigma_star / sigma0 - 1.0), 0.0)),
             max_displacement=max_displacement(new.position, neighbors),
             max_speed=jnp.max(kernels.safe_norm(u_new)),

@@ -25,7 +25,7 @@ def _mean_fluid_x(scene, n_steps):
 
     @jax.jit
     def loss(params):
-        final, _, faults = jsph.rollout(scene.static, scene.particles, params, n_steps)
+        final, _, faults = jsph.unroll(scene.static, scene.particles, params, n_steps)
         return jnp.mean(final.position[fluid, 0]), faults
     return loss
 
@@ -51,7 +51,7 @@ def test_vmap_over_params_matches_single_runs():
     fluid = np.asarray(scene.particles.kind) == FLUID
 
     def run(params):
-        final, records, faults = jsph.rollout(scene.static, scene.particles, params, 20,
+        final, records, faults = jsph.unroll(scene.static, scene.particles, params, 20,
                                               checkpoint=False)
         return final.position[fluid], records["cg_iterations"], faults
 

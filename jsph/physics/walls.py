@@ -13,12 +13,24 @@ import jax.numpy as jnp
 from ..pairs import Pairs
 
 
-def mirror_pressure_jump(pairs: Pairs, density, gravity):
-    """``P_w - P_a = rho_a g.(r_w - r_a) = rho_a gravity (y_a - y_w)`` on wall pairs, [M, K] Pa.
+def mirror_pressure_jump(pairs: Pairs, density, gravity, horizontal):
+    """Neumann mirror ``P_w - P_a = rho_a (g.n)(n.(r_w - r_a))`` on wall pairs, [M, K] Pa.
 
+    ``dP/dn = rho g.n`` is imposed along the wall normal n only: for the bed and the lid
+    (``horizontal`` [M, K], n = +-y) this is ``rho_a gravity (y_a - y_w)``; for the side
+    walls ``g.n = 0`` so ``P_w = P_a``. (Extrapolating the full hydrostatic field
+    ``rho_a g.(r_w - r_a)`` to a side wall would hold any particle next to it up against
+    gravity -- a film then climbs the wall without decelerating.)
     ``r_ab = r_a - r_w`` so ``y_a - y_w = r_ab[..., 1]``.
     """
-    return jnp.where(pairs.wall, density[:, None] * gravity * pairs.r_ab[..., 1], 0.0)
+    return jnp.where(pairs.wall & horizontal,
+                     density[:, None] * gravity * pairs.r_ab[..., 1], 0.0)
+
+
+def is_horizontal(wall_position, tank):
+    """Wall particles of the bed or the lid (outside y_bottom / y_lid), [Nw] bool."""
+    y = wall_position[:, 1]
+    return (y < tank[2]) | (y > tank[3])
 
 
 def gravity_shift(wall_position, gravity, dt):

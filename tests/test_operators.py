@@ -1,0 +1,280 @@
+"""Unit tests of the PPE operators (jsph.pairs, jsph.physics.ppe; method.md T0, second part).
+
+* Shao & Lo's Laplacian of ``P = (y - y_top)^2`` on a wall-free lattice block: in the
+  interior ``rho L(P) = 1.961`` at h = 1.2 dx (exact: 2; -1.9 %), and half of that on the
+  flat free surface (top row), where grad P = 0 so only the one-sided second-order part
+  survives.
+* The weighted graph Laplacian of ``ppe.pair_weights`` (rows of L scaled by ``-m_a``) is
+  symmetric also for mixed masses, has non-negative weights and a positive diagonal,
+  and is SPD once free-surface rows are eliminated.
+* ``ppe.solve`` (Jacobi-PCG) reaches its tolerance and matches ``numpy.linalg.solve`` of the
+  assembled, symmetrically eliminated system.
+
+Neighbour lists here are built in numpy (``neighbors.brute_force``), so these tests do not
+depend on the cell-binned search. Every test runs in float32 and float64.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jsph import kernels, neighbors, pairs
+from jsph.physics import density, ppe
+
+DTYPES = ("float32", "float64")
+RHO0 = 1000.0
+
+
+@pytest.fixture(params=DTYPES)
+def dtype(request):
+    """The float dtype under test; float64 tests run inside ``jax.enable_x64(True)``."""
+    with jax.enable_x64(request.param == "float64"):
+        yield jnp.dtype(request.param)
+
+
+GEOMETRY = jax.jit(pairs.pair_geometry)
+LAPLACIAN = jax.jit(ppe.shao_laplacian)
+WEIGHTS = jax.jit(ppe.pair_weights)
+NUMBER_DENSITY = jax.jit(density.number_density)
+SOLVE = jax.jit(ppe.solve, static_argnames=("tol", "maxiter"))
+
+
+# ---------------------------------------------------------------- helpers
+
+def lattice(nx, ny, dx, x0=0.0, y0=0.0):
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    pos = np.stack([x0 + (i.ravel() + 0.5) * dx, y0 + (j.ravel() + 0.5) * dx], axis=1)
+    return pos, i.ravel(), j.ravel()
+
+
+def padded_neighbors(position, n_rows, cutoff):
+    """[n_rows, K] neighbour indices (pad N) from the brute-force reference."""
+    sets = neighbors.brute_force(position, n_rows=n_rows, cutoff=cutoff)
+    k = max(len(s) for s in sets)
+    idx = np.full((n_rows, k), len(position), np.int32)
+    for a, s in enumerate(sets):
+        idx[a, :len(s)] = s
+    return idx
+
+
+def geometry(position, n_rows, h, dtype):
+    idx = padded_neighbors(position, n_rows, 2.0 * h)
+    pos = jnp.asarray(position, dtype)
+    return GEOMETRY(pos[:n_rows], pos, jnp.asarray(idx), jnp.asarray(h, dtype)), idx
+
+
+def dense_weights(w_moving, idx):
+    """Assemble the [M, M] pair-weight matrix W_ab from the padded [M, K] weights."""
+    w_moving = np.asarray(w_moving, np.float64)
+    m = w_moving.shape[0]
+    dense = np.zeros((m, m))
+    rows, slots = np.nonzero(idx < m)
+    np.add.at(dense, (rows, idx[rows, slots]), w_moving[rows, slots])
+    # weights must vanish on wall and padding slots
+    assert np.all(w_moving[idx >= m] == 0.0)
+    return dense
+
+
+def disordered_block(seed=0, nx=12, ny=12, dx=0.01, jitter=0.15, wall_layers=3):
+    """A jittered fluid block with a heavy bottom layer (mass 2.65x) over 3 wall layers.
+
+    Returns position [N, 2] (moving first, walls last), n_moving, mass [M], row index j [M].
+    """
+    rng = np.random.default_rng(seed)
+    fluid, _, j = lattice(nx, ny, dx)
+    fluid = fluid + rng.uniform(-jitter, jitter, fluid.shape) * dx
+    walls, _, _ = lattice(nx + 2 * wall_layers, wall_layers, dx, x0=-wall_layers * dx,
+                          y0=-wall_layers * dx)
+    mass = np.where(j < 4, 2.65, 1.0) * RHO0 * dx * dx
+    return np.concatenate([fluid, walls]), len(fluid), mass, j
+
+
+# ---------------------------------------------------------------- Shao Laplacian on a lattice
+
+@pytest.mark.parametrize("density_mode", ["uniform", "summation"])
+@pytest.mark.parametrize("dx", [1.0, 0.01])
+@pytest.mark.parametrize("kappa, expected", [(1.2, 1.961), (1.3, 2.000)])
+def test_shao_laplacian_of_y_squared(dtype, dx, kappa, expected, density_mode):
+    """Interior ``rho L(y^2) = 1.961 +- 0.03`` (h = 1.2 dx; method.md T0) and a flat free
+    surface gives half the interior value (ratio 0.5 +- 0.03)."""
+    n = 30
+    h = kappa * dx
+    pos, i, j = lattice(n, n, dx)
+    pr, _ = geometry(pos, len(pos), h, dtype)
+    mass = np.full(len(pos), RHO0 * dx * dx)
+    sigma0 = float(kernels.lattice_number_density(h, dx))
+    if density_mode == "uniform":
+        rho = mass * sigma0  # rho = m sigma0: the density of the undisturbed lattice
+    else:
+        rho = mass * np.asarray(NUMBER_DENSITY(pr), np.float64)  # as the step computes it
+    y_top = pos[:, 1].max()
+    p = (pos[:, 1] - y_top) ** 2  # zero gradient on the top row
+    lap = LAPLACIAN(pr, jnp.asarray(p, dtype), jnp.asarray(rho, dtype), jnp.asarray(mass, dtype))
+    assert lap.dtype == dtype and lap.shape == (len(pos),)
+    # L approximates div(grad P / rho) = 2 / rho, i.e. rho L approximates lap(y^2) = 2
+    scaled = np.asarray(lap, np.float64) * rho
+    # full kernel support (2h < 3 dx); with summed densities the neighbours' supports must be
+    # full too (rho_b drops near the edges and the large grad P term no longer cancels)
+    d = 3 if density_mode == "uniform" else 6
+    sides = (i >= d) & (i <= n - 1 - d)
+    interior = sides & (j >= d) & (j <= n - 1 - d)
+    top = sides & (j == n - 1)
+    assert np.all(np.abs(scaled[interior] - expected) < 0.03), (
+        scaled[interior].min(), scaled[interior].max())
+    if kappa == 1.2:
+        assert abs(scaled[interior].mean() - 1.961) < 0.03  # the T0 number
+    ratio = scaled[top] / scaled[interior].mean()
+    assert np.all(np.abs(ratio - 0.5) < 0.03), (ratio.min(), ratio.max())
+
+
+def test_shao_laplacian_of_linear_and_constant_fields(dtype):
+    """L(const) = 0 everywhere; L(a x + b y) = 0 in the interior (antisymmetric support;
+    uniform density, as with summed densities rho_b varies near the edges)."""
+    n, dx, h = 16, 0.01, 0.013
+    pos, i, j = lattice(n, n, dx)
+    pr, _ = geometry(pos, len(pos), h, dtype)
+    mass = jnp.full(len(pos), RHO0 * dx * dx, dtype)
+    rho = mass * kernels.lattice_number_density(jnp.asarray(h, dtype), dx)
+    const = LAPLACIAN(pr, jnp.full(len(pos), 7.0e3, dtype), rho, mass)
+    np.testing.assert_array_equal(np.asarray(const), 0.0)
+    lin = np.asarray(LAPLACIAN(pr, jnp.asarray(3.0e4 * pos[:, 0] - 2.0e4 * pos[:, 1], dtype),
+                               rho, mass), np.float64)
+    interior = (i >= 3) & (i <= n - 4) & (j >= 3) & (j <= n - 4)
+    scale = np.abs(np.asarray(LAPLACIAN(pr, jnp.asarray(1e8 * pos[:, 1] ** 2, dtype), rho, mass),
+                              np.float64)[interior]).max()
+    atol = {"float32": 1e-4, "float64": 1e-10}[dtype.name] * scale
+    assert np.all(np.abs(lin[interior]) < atol)
+
+
+# ---------------------------------------------------------------- matrix properties
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_pair_weights_symmetric_nonnegative_spd(dtype, seed):
+    pos, m, mass, j = disordered_block(seed)
+    h = 1.3 * 0.01
+    pr, idx = geometry(pos, m, h, dtype)
+    mass_j = jnp.asarray(mass, dtype)
+    sigma = NUMBER_DENSITY(pr)
+    rho = mass_j * sigma
+    w_moving, w_wall = WEIGHTS(pr, rho, mass_j)
+    assert w_moving.dtype == dtype and w_moving.shape == idx.shape
+    dense = dense_weights(w_moving, idx)
+    assert np.any(mass != mass[0])  # mixed masses (2.65x at the bottom)
+    assert np.any(np.asarray(pr.wall))  # wall pairs exist
+
+    # symmetric: w_ab = w_ba, also across the mass jump
+    sym_tol = {"float32": 1e-6, "float64": 1e-12}[dtype.name]
+    asym = np.abs(dense - dense.T).max() / np.abs(dense).max()
+    assert asym <= sym_tol, asym
+    # non-negative weights, zero off the support; positive diagonal of A = D - W
+    assert np.all(np.asarray(w_moving) >= 0.0) and np.all(np.asarray(w_wall) >= 0.0)
+    assert np.all(np.asarray(w_moving)[~np.asarray(pr.moving)] == 0.0)
+    assert np.all(np.asarray(w_wall)[~np.asarray(pr.wall)] == 0.0)
+    assert np.all(np.diag(dense) == 0.0)
+    a = np.diag(dense.sum(1)) - dense
+    assert np.all(np.diag(a) > 0.0)
+    # A is positive semi-definite with the constants as null space...
+    a_sym = 0.5 * (a + a.T)
+    eig = np.linalg.eigvalsh(a_sym)
+    eig_tol = {"float32": 1e-5, "float64": 1e-12}[dtype.name] * eig.max()
+    assert eig.min() > -eig_tol
+    assert np.sum(eig < eig_tol) == 1  # the block is connected: one null vector
+    # ... and SPD once the free-surface (top-row) rows are eliminated
+    keep = j < j.max()
+    eig_elim = np.linalg.eigvalsh(a_sym[np.ix_(keep, keep)])
+    assert eig_elim.min() > 10.0 * eig_tol
+
+    # rows of the Shao Laplacian scaled by -m_a: sum_b w_ab (P_a - P_b) = -m_a L_a(P)
+    p = np.random.default_rng(seed + 10).normal(0.0, 1.0e3, m)
+    lap = np.asarray(LAPLACIAN(pr, jnp.asarray(p, dtype), rho, mass_j), np.float64)
+    ap = a @ p
+    rtol = {"float32": 1e-4, "float64": 1e-11}[dtype.name]
+    np.testing.assert_allclose(ap, -mass * lap, rtol=rtol, atol=rtol * np.abs(ap).max())
+
+    # wall pairs are mirrors of a (mass m_a, density rho_a): the moving formula with b = a
+    f_ab = np.asarray(pr.f_ab, np.float64)
+    rho64 = np.asarray(rho, np.float64)
+    mirror = -8.0 * mass[:, None] ** 2 * f_ab / (2.0 * rho64[:, None]) ** 2
+    np.testing.assert_allclose(np.asarray(w_wall, np.float64),
+                               np.where(np.asarray(pr.wall), mirror, 0.0),
+                               rtol=rtol, atol=rtol * mirror.max())
+
+
+# ---------------------------------------------------------------- CG solve
+
+def assembled_system(pr, idx, rho, mass, source, wall_jump, dirichlet):
+    """The symmetrically eliminated system ``[(I-S) A (I-S) + S] q = (I-S) b`` in float64."""
+    w_moving, w_wall = WEIGHTS(pr, rho, mass)
+    dense = dense_weights(w_moving, idx)
+    a = np.diag(dense.sum(1)) - dense
+    s = np.asarray(dirichlet, np.float64)
+    keep = 1.0 - s
+    b = (-np.asarray(mass, np.float64) * np.asarray(source, np.float64)
+         + np.sum(np.asarray(w_wall, np.float64) * np.asarray(wall_jump, np.float64), axis=1))
+    mat = keep[:, None] * a * keep[None, :] + np.diag(s)
+    return mat, keep * b, keep
+
+
+@pytest.mark.parametrize("surface", ["hard", "soft"])
+@pytest.mark.parametrize("warm_start", [False, True])
+def test_ppe_solve_matches_dense_solve(dtype, surface, warm_start):
+    pos, m, mass, j = disordered_block(seed=3)
+    h = 1.3 * 0.01
+    pr, idx = geometry(pos, m, h, dtype)
+    mass_j = jnp.asarray(mass, dtype)
+    rho = mass_j * NUMBER_DENSITY(pr)
+    rng = np.random.default_rng(4)
+    source = rng.normal(0.0, 50.0, m)  # 1/s^2
+    wall_jump = np.where(np.asarray(pr.wall), rng.normal(0.0, 20.0, idx.shape), 0.0)  # Pa
+    dirichlet = (j == j.max()).astype(float)  # top row P = 0
+    if surface == "soft":  # a soft indicator: fractional values one row below the top
+        dirichlet = np.where(j == j.max() - 1, rng.uniform(0.1, 0.9, m), dirichlet)
+    mat, rhs, keep = assembled_system(pr, idx, rho, mass_j, source, wall_jump, dirichlet)
+    p_ref = keep * np.linalg.solve(mat, rhs)
+
+    tol = {"float32": 1e-5, "float64": 1e-10}[dtype.name]
+    maxiter = 1000
+    guess = p_ref * (1.0 + rng.uniform(-0.2, 0.2, m)) if warm_start else np.zeros(m)
+    p, info = SOLVE(pr, density=rho, mass=mass_j, source=jnp.asarray(source, dtype),
+                    wall_jump=jnp.asarray(wall_jump, dtype),
+                    dirichlet=jnp.asarray(dirichlet, dtype),
+                    pressure_guess=jnp.asarray(guess, dtype), tol=tol, maxiter=maxiter)
+    assert p.dtype == dtype and p.shape == (m,)
+    assert 0 < int(info.iterations) < maxiter
+    # the solver's own (recomputed, true) relative residual; float32 loses a little when
+    # the recursive CG residual is turned into the true one
+    res_factor = {"float32": 10.0, "float64": 1.0}[dtype.name]
+    assert float(info.residual) <= res_factor * tol, float(info.residual)
+    # the residual of the returned pressure in the float64 assembled system
+    q = np.array(p, np.float64)
+    where_kept = keep > 0
+    q[where_kept] /= keep[where_kept]  # q = P / (1 - S) on non-Dirichlet rows
+    q[~where_kept] = 0.0
+    res = np.linalg.norm(mat @ q - rhs) / np.linalg.norm(rhs)
+    assert res <= 10.0 * res_factor * tol, res
+    # Dirichlet nodes are exactly zero
+    np.testing.assert_array_equal(np.asarray(p)[dirichlet == 1.0], 0.0)
+    # agreement with the dense solve
+    sol_tol = {"float32": 2e-3, "float64": 1e-7}[dtype.name]
+    np.testing.assert_allclose(np.asarray(p, np.float64), p_ref, rtol=0,
+                               atol=sol_tol * np.abs(p_ref).max())
+
+
+def test_ppe_solve_iterations_drop_with_warm_start():
+    """Warm-starting from the solution converges at once (correction from zero)."""
+    with jax.enable_x64(True):
+        pos, m, mass, j = disordered_block(seed=5)
+        pr, idx = geometry(pos, m, 0.013, jnp.float64)
+        mass_j = jnp.asarray(mass)
+        rho = mass_j * NUMBER_DENSITY(pr)
+        source = np.random.default_rng(6).normal(0.0, 50.0, m)
+        kwargs = dict(density=rho, mass=mass_j, source=jnp.asarray(source),
+                      wall_jump=jnp.zeros(idx.shape), dirichlet=jnp.asarray(
+                          (j == j.max()).astype(float)), tol=1e-10, maxiter=1000)
+        p_cold, info_cold = SOLVE(pr, pressure_guess=jnp.zeros(m), **kwargs)
+        p_warm, info_warm = SOLVE(pr, pressure_guess=p_cold, **kwargs)
+        assert int(info_warm.iterations) < int(info_cold.iterations)
+        np.testing.assert_allclose(np.asarray(p_warm), np.asarray(p_cold), rtol=0,
+                                   atol=1e-8 * float(jnp.abs(p_cold).max()))
