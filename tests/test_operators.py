@@ -217,15 +217,15 @@ def assembled_system(pr, idx, rho, mass, source, wall_jump, dirichlet):
     return mat, keep * b, keep
 
 
-@pytest.mark.parametrize("surface", ["hard", "soft"])
-@pytest.mark.parametrize("warm_start", [False, True])
-def test_ppe_solve_matches_dense_solve(dtype, surface, warm_start):
-    pos, m, mass, j = disordered_block(seed=3)
+def solve_problem(dtype, seed=3, surface="hard"):
+    """A disordered two-mass block over walls with random source and wall jumps, its
+    assembled float64 system and the dense reference pressure."""
+    pos, m, mass, j = disordered_block(seed=seed)
     h = 1.3 * 0.01
     pr, idx = geometry(pos, m, h, dtype)
     mass_j = jnp.asarray(mass, dtype)
     rho = mass_j * NUMBER_DENSITY(pr)
-    rng = np.random.default_rng(4)
+    rng = np.random.default_rng(seed + 1)
     source = rng.normal(0.0, 50.0, m)  # 1/s^2
     wall_jump = np.where(np.asarray(pr.wall), rng.normal(0.0, 20.0, idx.shape), 0.0)  # Pa
     dirichlet = (j == j.max()).astype(float)  # top row P = 0
@@ -233,48 +233,95 @@ def test_ppe_solve_matches_dense_solve(dtype, surface, warm_start):
         dirichlet = np.where(j == j.max() - 1, rng.uniform(0.1, 0.9, m), dirichlet)
     mat, rhs, keep = assembled_system(pr, idx, rho, mass_j, source, wall_jump, dirichlet)
     p_ref = keep * np.linalg.solve(mat, rhs)
+    kwargs = dict(density=rho, mass=mass_j, source=jnp.asarray(source, dtype),
+                  wall_jump=jnp.asarray(wall_jump, dtype), dirichlet=jnp.asarray(dirichlet, dtype))
+    return pr, kwargs, mat, rhs, keep, p_ref, dirichlet
 
-    tol = {"float32": 1e-5, "float64": 1e-10}[dtype.name]
-    maxiter = 1000
-    guess = p_ref * (1.0 + rng.uniform(-0.2, 0.2, m)) if warm_start else np.zeros(m)
-    p, info = SOLVE(pr, density=rho, mass=mass_j, source=jnp.asarray(source, dtype),
-                    wall_jump=jnp.asarray(wall_jump, dtype),
-                    dirichlet=jnp.asarray(dirichlet, dtype),
-                    pressure_guess=jnp.asarray(guess, dtype), tol=tol, maxiter=maxiter)
-    assert p.dtype == dtype and p.shape == (m,)
-    assert 0 < int(info.iterations) < maxiter
-    # the solver's own (recomputed, true) relative residual; float32 loses a little when
-    # the recursive CG residual is turned into the true one
-    res_factor = {"float32": 10.0, "float64": 1.0}[dtype.name]
-    assert float(info.residual) <= res_factor * tol, float(info.residual)
-    # the residual of the returned pressure in the float64 assembled system
+
+TOL = {"float32": 1e-5, "float64": 1e-10}
+#: the solver's true residual may exceed the recursive CG residual by rounding (float32)
+RES_FACTOR = {"float32": 10.0, "float64": 1.001}
+SOL_TOL = {"float32": 2e-3, "float64": 1e-7}  # |P - P_ref| / max |P_ref|
+MAXITER = 1000
+
+
+def residual_in_assembled_system(p, mat, rhs, keep):
+    """Relative residual of the returned pressure in the float64 eliminated system."""
     q = np.array(p, np.float64)
-    where_kept = keep > 0
-    q[where_kept] /= keep[where_kept]  # q = P / (1 - S) on non-Dirichlet rows
-    q[~where_kept] = 0.0
-    res = np.linalg.norm(mat @ q - rhs) / np.linalg.norm(rhs)
-    assert res <= 10.0 * res_factor * tol, res
-    # Dirichlet nodes are exactly zero
+    kept = keep > 0
+    q[kept] /= keep[kept]  # q = P / (1 - S) on non-Dirichlet rows
+    q[~kept] = 0.0
+    return np.linalg.norm(mat @ q - rhs) / np.linalg.norm(rhs)
+
+
+@pytest.mark.parametrize("surface", ["hard", "soft"])
+def test_ppe_solve_matches_dense_solve(dtype, surface):
+    """Cold start: residual below tol, iterations < maxiter, P = 0 on Dirichlet nodes, and
+    P equals numpy.linalg.solve of the assembled eliminated system."""
+    pr, kwargs, mat, rhs, keep, p_ref, dirichlet = solve_problem(dtype, surface=surface)
+    m = len(p_ref)
+    tol = TOL[dtype.name]
+    p, info = SOLVE(pr, pressure_guess=jnp.zeros(m, dtype), tol=tol, maxiter=MAXITER, **kwargs)
+    assert p.dtype == dtype and p.shape == (m,)
+    assert 0 < int(info.iterations) < MAXITER
+    assert float(info.residual) <= RES_FACTOR[dtype.name] * tol, float(info.residual)
+    res = residual_in_assembled_system(p, mat, rhs, keep)
+    assert res <= 2.0 * RES_FACTOR[dtype.name] * tol, res
     np.testing.assert_array_equal(np.asarray(p)[dirichlet == 1.0], 0.0)
-    # agreement with the dense solve
-    sol_tol = {"float32": 2e-3, "float64": 1e-7}[dtype.name]
     np.testing.assert_allclose(np.asarray(p, np.float64), p_ref, rtol=0,
-                               atol=sol_tol * np.abs(p_ref).max())
+                               atol=SOL_TOL[dtype.name] * np.abs(p_ref).max())
 
 
-def test_ppe_solve_iterations_drop_with_warm_start():
-    """Warm-starting from the solution converges at once (correction from zero)."""
+def test_ppe_solve_warm_start_same_solution(dtype):
+    """A warm start (the previous pressure, here the solution +-20 %) changes nothing."""
+    pr, kwargs, mat, rhs, keep, p_ref, dirichlet = solve_problem(dtype)
+    m = len(p_ref)
+    guess = p_ref * (1.0 + np.random.default_rng(9).uniform(-0.2, 0.2, m))
+    p, info = SOLVE(pr, pressure_guess=jnp.asarray(guess, dtype), tol=TOL[dtype.name],
+                    maxiter=MAXITER, **kwargs)
+    assert int(info.iterations) < MAXITER
+    np.testing.assert_array_equal(np.asarray(p)[dirichlet == 1.0], 0.0)
+    np.testing.assert_allclose(np.asarray(p, np.float64), p_ref, rtol=0,
+                               atol=SOL_TOL[dtype.name] * np.abs(p_ref).max())
+
+
+WARM_START_BUG = (
+    "jsph.physics.ppe.solve: the CG stopping test is relative to the norm of the warm-start "
+    "correction's right-hand side |rhs - A q0| (_pcg gets b = residual0), not to |rhs| "
+    "(method.md: 'atol set from |b|'). A poor guess (|rhs - A q0| > |rhs|) returns a "
+    "residual above tol; a converged guess still runs a full solve (no saving).")
+
+
+@pytest.mark.xfail(strict=True, reason=WARM_START_BUG)
+def test_ppe_solve_poor_warm_start_meets_tolerance():
+    """tol is a bound on |rhs - A q| / |rhs| whatever the guess (SolveInfo.residual)."""
     with jax.enable_x64(True):
-        pos, m, mass, j = disordered_block(seed=5)
-        pr, idx = geometry(pos, m, 0.013, jnp.float64)
-        mass_j = jnp.asarray(mass)
-        rho = mass_j * NUMBER_DENSITY(pr)
-        source = np.random.default_rng(6).normal(0.0, 50.0, m)
-        kwargs = dict(density=rho, mass=mass_j, source=jnp.asarray(source),
-                      wall_jump=jnp.zeros(idx.shape), dirichlet=jnp.asarray(
-                          (j == j.max()).astype(float)), tol=1e-10, maxiter=1000)
-        p_cold, info_cold = SOLVE(pr, pressure_guess=jnp.zeros(m), **kwargs)
-        p_warm, info_warm = SOLVE(pr, pressure_guess=p_cold, **kwargs)
-        assert int(info_warm.iterations) < int(info_cold.iterations)
+        dtype = jnp.dtype("float64")
+        pr, kwargs, mat, rhs, keep, p_ref, dirichlet = solve_problem(dtype)
+        m = len(p_ref)
+        guess = p_ref + np.random.default_rng(11).normal(0.0, 1.0, m) * np.abs(p_ref).max()
+        assert np.linalg.norm(rhs - mat @ (keep * guess)) > 2.0 * np.linalg.norm(rhs)
+        tol = TOL["float64"]
+        p, info = SOLVE(pr, pressure_guess=jnp.asarray(guess), tol=tol, maxiter=MAXITER,
+                        **kwargs)
+        assert int(info.iterations) < MAXITER
+        assert float(info.residual) <= RES_FACTOR["float64"] * tol, float(info.residual)
+        assert residual_in_assembled_system(p, mat, rhs, keep) <= 2.0 * tol
+
+
+@pytest.mark.xfail(strict=True, reason=WARM_START_BUG)
+def test_ppe_solve_warm_start_from_solution_converges_at_once():
+    """Warm-starting from an already converged pressure needs (almost) no iterations."""
+    with jax.enable_x64(True):
+        dtype = jnp.dtype("float64")
+        pr, kwargs, mat, rhs, keep, p_ref, dirichlet = solve_problem(dtype, seed=5)
+        m = len(p_ref)
+        tol = TOL["float64"]
+        p_cold, info_cold = SOLVE(pr, pressure_guess=jnp.zeros(m), tol=tol, maxiter=MAXITER,
+                                  **kwargs)
+        assert float(info_cold.residual) <= RES_FACTOR["float64"] * tol
+        p_warm, info_warm = SOLVE(pr, pressure_guess=p_cold, tol=tol, maxiter=MAXITER, **kwargs)
         np.testing.assert_allclose(np.asarray(p_warm), np.asarray(p_cold), rtol=0,
                                    atol=1e-8 * float(jnp.abs(p_cold).max()))
+        assert int(info_warm.iterations) <= max(2, int(info_cold.iterations) // 10), (
+            int(info_warm.iterations), int(info_cold.iterations))

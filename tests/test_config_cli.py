@@ -1,0 +1,99 @@
+"""Config validation and the `jsph run` command line."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import jsph
+from jsph import config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("text, field", [
+    ("[physics]\nbeta = 1.5", "physics.beta"),
+    ("[physics]\nbeta = 0.0", "physics.beta"),
+    ("[scene]\ndx = -0.008", "scene.dx"),
+    ("[physics]\nc = 0", "physics.c"),
+    ("[time]\ncourant = 2.0", "time.courant"),
+    ("[physics]\nkappa = \"big\"", "physics.kappa"),
+    ("[physics]\nbeta_typo = 0.9", "physics.beta_typo"),
+    ("[nosuch]\nx = 1", "nosuch"),
+    ("[solver]\nsource = \"magic\"", "solver.source"),
+    ("[scene]\ncolumn_width = 1.0\ntank_width = 0.5", "scene.column_width"),
+    ("[solver]\nkappa_max = 1.1", "solver.kappa_max"),
+    ("[scene]\nwall_layers = 2", "scene.wall_layers"),
+    ("[physics\nbeta = 0.9", "malformed TOML"),
+])
+def test_bad_config_names_the_field(text, field):
+    with pytest.raises(config.ConfigError) as err:
+        config.loads(text)
+    message = str(err.value)
+    assert field in message and "\n" not in message
+
+
+@pytest.mark.parametrize("override", ["physics.beta", "beta=0.9", "physics.beta=", "a.b.c=1",
+                                      "physics.beta=[1,"])
+def test_bad_override_is_rejected(override):
+    with pytest.raises(config.ConfigError):
+        config.loads("", [override])
+
+
+def test_override_and_resolved_config_roundtrip():
+    cfg = config.loads("", ["physics.beta=0.9", "solver.source=divergence_free"])
+    assert cfg.physics.beta == 0.9 and cfg.solver.source == "divergence_free"
+    again = config.loads(cfg.to_toml())
+    assert again == cfg
+
+
+def test_shipped_configs_load():
+    for path in sorted((ROOT / "configs").glob("*.toml")):
+        jsph.load_config(path)
+
+
+def _jsph(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "jsph.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_cli_run_writes_every_output(tmp_path):
+    out = tmp_path / "run"
+    res = _jsph("run", str(ROOT / "configs" / "dam_break.toml"), "--out", str(out),
+                "--set", "time.t_end=0.05", "--set", "output.snapshot_times=[0.0, 0.05]",
+                "--no-progress", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    for name in ("config.toml", "summary.json", "frames.npz", "series.npz", "snapshots.png",
+                 "front.png", "height.png", "diagnostics.png"):
+        assert (out / name).is_file(), name
+    assert len(list((out / "vtk").glob("frame_*.vtk"))) == 6
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("n_fluid", "n_sediment", "n_wall", "steps", "t_end", "compile_time_s",
+                "wall_time_s", "cg_iterations_mean", "cg_iterations_max", "stable", "front",
+                "column_height", "max_density_error"):
+        assert key in summary, key
+    assert summary["stable"] and summary["n_fluid"] == 648
+    frames = np.load(out / "frames.npz")
+    assert frames["position"].shape[0] == len(frames["t"]) == 6
+    assert frames["kind"].shape == (frames["position"].shape[1],)
+    np.testing.assert_allclose(frames["t"], np.arange(6) * 0.01, atol=1e-6)
+    # the resolved config reproduces the run's settings
+    assert jsph.load_config(out / "config.toml").time.t_end == 0.05
+    # an existing folder is not overwritten without --force
+    again = _jsph("run", str(ROOT / "configs" / "dam_break.toml"), "--out", str(out),
+                  "--set", "time.t_end=0.05", cwd=tmp_path)
+    assert again.returncode == 2 and "--force" in again.stderr
+
+
+def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path):
+    out = tmp_path / "never"
+    res = _jsph("run", str(ROOT / "configs" / "dam_break.toml"), "--out", str(out),
+                "--set", "physics.beta=1.7", cwd=tmp_path)
+    assert res.returncode == 2
+    assert res.stderr.strip().count("\n") == 0 and "physics.beta" in res.stderr
+    assert "Traceback" not in res.stderr
+    assert not out.exists()
+    missing = _jsph("run", str(tmp_path / "nope.toml"), cwd=tmp_path)
+    assert missing.returncode == 2 and "not found" in missing.stderr
