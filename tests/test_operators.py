@@ -285,14 +285,10 @@ def test_ppe_solve_warm_start_same_solution(dtype):
                                atol=SOL_TOL[dtype.name] * np.abs(p_ref).max())
 
 
-WARM_START_BUG = (
-    "jsph.physics.ppe.solve: the CG stopping test is relative to the norm of the warm-start "
-    "correction's right-hand side |rhs - A q0| (_pcg gets b = residual0), not to |rhs| "
-    "(method.md: 'atol set from |b|'). A poor guess (|rhs - A q0| > |rhs|) returns a "
-    "residual above tol; a converged guess still runs a full solve (no saving).")
+# Regression: the warm-started CG stops at |rhs - A q| <= tol |rhs| (bug found and fixed in
+# jsph.physics.ppe.solve, which once stopped relative to |rhs - A q0|).
 
 
-@pytest.mark.xfail(strict=True, reason=WARM_START_BUG)
 def test_ppe_solve_poor_warm_start_meets_tolerance():
     """tol is a bound on |rhs - A q| / |rhs| whatever the guess (SolveInfo.residual)."""
     with jax.enable_x64(True):
@@ -309,7 +305,6 @@ def test_ppe_solve_poor_warm_start_meets_tolerance():
         assert residual_in_assembled_system(p, mat, rhs, keep) <= 2.0 * tol
 
 
-@pytest.mark.xfail(strict=True, reason=WARM_START_BUG)
 def test_ppe_solve_warm_start_from_solution_converges_at_once():
     """Warm-starting from an already converged pressure needs (almost) no iterations."""
     with jax.enable_x64(True):

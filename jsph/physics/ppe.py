@@ -92,10 +92,9 @@ class SolveInfo:
 jax.tree_util.register_dataclass(SolveInfo, data_fields=["iterations", "residual"], meta_fields=[])
 
 
-def _pcg(matvec, b, inv_diag, tol, maxiter):
-    """Jacobi-preconditioned CG from x = 0; stops at ``|r| <= tol |b|`` or ``maxiter``."""
-    b_norm2 = jnp.vdot(b, b)
-    threshold = (tol * tol) * b_norm2
+def _pcg(matvec, b, inv_diag, threshold_norm, maxiter):
+    """Jacobi-preconditioned CG from x = 0; stops at ``|r| <= threshold_norm`` or ``maxiter``."""
+    threshold = threshold_norm * threshold_norm
     x = jnp.zeros_like(b)
     r = b
     z = inv_diag * r
@@ -149,14 +148,20 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
     q0 = lax.stop_gradient(keep * pressure_guess)
     residual0 = rhs - matvec(q0)
 
-    def cg_solve(mv, b):
-        x, k = _pcg(mv, b, inv_diag, tol, maxiter)
-        return x, k
+    rhs_norm = lax.stop_gradient(jnp.sqrt(jnp.vdot(rhs, rhs)))
+
+    # The warm-started correction must reach |rhs - A q| <= tol |rhs| (not tol |residual0|,
+    # which would over-solve a good guess); the adjoint solve is relative to its own rhs.
+    def forward_solve(mv, b):
+        return _pcg(mv, b, inv_diag, tol * rhs_norm, maxiter)
+
+    def adjoint_solve(mv, b):
+        return _pcg(mv, b, inv_diag, tol * jnp.sqrt(jnp.vdot(b, b)), maxiter)
 
     dq, iterations = lax.custom_linear_solve(
-        matvec, residual0, solve=cg_solve, symmetric=True, has_aux=True)
+        matvec, residual0, solve=forward_solve, transpose_solve=adjoint_solve,
+        symmetric=True, has_aux=True)
     q = q0 + dq
     true_res = lax.stop_gradient(rhs - matvec(q))
-    rhs_norm = lax.stop_gradient(jnp.sqrt(jnp.vdot(rhs, rhs)))
     rel = jnp.sqrt(jnp.vdot(true_res, true_res)) / jnp.where(rhs_norm > 0, rhs_norm, 1.0)
     return keep * q, SolveInfo(iterations=iterations, residual=rel)
