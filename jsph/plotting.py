@@ -39,7 +39,7 @@ def snapshot_grid(frames: dict, times, path, *, field="pressure", geometry=None,
                              constrained_layout=True)
     moving = kind != WALL
     if field == "pressure":
-        vmax = max(1.0, float(np.percentile(np.asarray(frames["pressure"])[:, moving], 99.5)))
+        vmax = max(1.0, float(np.percentile(np.asarray(frames["pressure"])[:, moving], 98.0)))
     for ax, k in zip(axes.ravel(), picks):
         pos = np.asarray(frames["position"][k])
         ax.scatter(pos[~moving, 0], pos[~moving, 1], s=2, c="0.6", marker="s", linewidths=0)
