@@ -66,3 +66,14 @@ def test_dam_break_two_seconds_dx_0008():
 def test_dam_break_one_second_dx_0004():
     scene, final, traj = _run(1.0, scene=dict(dx=0.004))
     _assert_healthy(scene, final, traj, interior_flags_until=0.25)
+
+
+def test_neighbour_overflow_reallocates_and_redoes_the_chunk():
+    """A too-small neighbour capacity is detected, grown, and the chunk redone: the result
+    equals a run that had enough capacity from the start (nothing silently dropped)."""
+    small, final_small, traj_small = _run(0.02, solver=dict(neighbor_capacity=16))
+    big, final_big, traj_big = _run(0.02, solver=dict(neighbor_capacity=48))
+    assert traj_small.fault == 0 and traj_small.reallocations
+    assert traj_small.static.capacity > 16 and not traj_big.reallocations
+    np.testing.assert_allclose(np.asarray(final_small.position), np.asarray(final_big.position),
+                               rtol=0, atol=1e-6)
