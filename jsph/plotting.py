@@ -95,13 +95,7 @@ def front_vs_experiment(series_or_curves, a, path, *, gravity=9.81, labels=None,
         keep = T_e <= T_max + 0.5
         ax.plot(T_e[keep], Z_e[keep], next(markers), ms=5, mfc="none",
                 label=validation.DATASETS[name].label)
-    ax.set_xlabel(r"$T = t\sqrt{2g/a}$")
-    ax.set_ylabel(r"$Z = x_{front}/a$")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return _save_curve_plot(plt, fig, ax, r"$T = t\sqrt{2g/a}$", r"$Z = x_{front}/a$", path)
 
 
 def height_vs_experiment(t, h_column, a, path, *, gravity=9.81, label="jsph"):
@@ -112,8 +106,12 @@ def height_vs_experiment(t, h_column, a, path, *, gravity=9.81, label="jsph"):
     ax.plot(tau, H, lw=1.6, label=label)
     tau_e, H_e = validation.load("martin_moyce_table6")
     ax.plot(tau_e, H_e, "o", mfc="none", label=validation.DATASETS["martin_moyce_table6"].label)
-    ax.set_xlabel(r"$\tau = t\sqrt{g/a}$")
-    ax.set_ylabel(r"$H = h/(2a)$")
+    return _save_curve_plot(plt, fig, ax, r"$\tau = t\sqrt{g/a}$", r"$H = h/(2a)$", path)
+
+
+def _save_curve_plot(plt, fig, ax, xlabel, ylabel, path):
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120)
