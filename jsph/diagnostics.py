@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .kernels import safe_norm
+from .pairs import Pairs
 from .state import FLUID
 
 FRONT_MIN_NEIGHBORS = 3
@@ -27,17 +27,9 @@ SPRAY_RADIUS = 1.5      # dx
 SPRAY_MIN_NEIGHBORS = 2
 
 
-def moving_neighbor_counts(position, idx, n_moving, radius, *, fluid_only_kind=None):
-    """Number of moving neighbours within ``radius`` [m] of each moving particle, [M] int.
-
-    ``idx`` is the neighbour list [M, K] (pad N); if ``fluid_only_kind`` is given, only
-    neighbours whose kind equals it are counted."""
-    n = position.shape[0]
-    r_ab = position[:n_moving, None, :] - position[jnp.minimum(idx, n - 1)]
-    close = (idx < n_moving) & (safe_norm(r_ab) < radius)
-    if fluid_only_kind is not None:
-        close &= fluid_only_kind[jnp.minimum(idx, n_moving - 1)]
-    return jnp.sum(close, axis=1)
+def support_counts(pairs: Pairs):
+    """Moving neighbours inside the kernel support 2h of each moving particle, [M] int."""
+    return jnp.sum(pairs.moving, axis=1)
 
 
 def front_position(position, kind, counts, dx):
@@ -54,12 +46,13 @@ def column_height(position, kind, counts, dx, x_wall=0.0):
     return jnp.maximum(jnp.max(jnp.where(ok, position[:m, 1], -jnp.inf)) + 0.5 * dx, 0.0)
 
 
-def spray_fraction(position, kind, idx, dx):
-    """Fraction of fluid particles with < 2 fluid neighbours within 1.5 dx, []."""
-    m = idx.shape[0]
-    fluid = kind[:m] == FLUID
-    counts = moving_neighbor_counts(position, idx, m, SPRAY_RADIUS * dx, fluid_only_kind=fluid)
-    spray = fluid & (counts < SPRAY_MIN_NEIGHBORS)
+def spray_fraction(pairs: Pairs, kind, dx):
+    """Fraction of fluid particles with < 2 fluid neighbours within 1.5 dx, [].
+
+    ``pairs`` is the geometry at the positions to measure (``StepInfo.end_pairs``)."""
+    fluid = kind[: pairs.r.shape[0]] == FLUID
+    close = pairs.moving & (pairs.r < SPRAY_RADIUS * dx) & fluid[pairs.b]
+    spray = fluid & (jnp.sum(close, axis=1) < SPRAY_MIN_NEIGHBORS)
     return jnp.sum(spray) / jnp.maximum(jnp.sum(fluid), 1)
 
 

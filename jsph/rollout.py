@@ -64,8 +64,7 @@ def make_advance(static: Static):
                                cutoff=static.cutoff, grid=grid, capacity=static.capacity,
                                cell_capacity=static.cell_capacity)
         new, info = step_fn(particles, nbrs, params, t_stop)
-        h = params.kappa * static.dx
-        counts = diagnostics.moving_neighbor_counts(new.position, nbrs.idx, m, 2.0 * h)
+        counts = diagnostics.support_counts(info.end_pairs)
         ke, pe = diagnostics.energy(new.position, new.velocity, new.mass, new.kind, params.gravity)
         record = dict(
             time=new.time, dt=info.dt, cg_iterations=info.cg_iterations,
@@ -78,8 +77,7 @@ def make_advance(static: Static):
             kinetic_energy=ke, potential_energy=pe,
             volume=diagnostics.volume(new.density, new.mass, m),
             density_error=info.density_error,
-            spray_fraction=diagnostics.spray_fraction(new.position, new.kind, nbrs.idx,
-                                                      static.dx),
+            spray_fraction=diagnostics.spray_fraction(info.end_pairs, new.kind, static.dx),
             max_speed=info.max_speed, max_pressure=info.max_pressure,
             min_pressure=info.min_pressure, max_neighbors=jnp.max(nbrs.count))
         finite = (jnp.all(jnp.isfinite(new.position)) & jnp.all(jnp.isfinite(new.velocity))
@@ -114,11 +112,6 @@ def unroll(static: Static, particles: Particles, params: Params, n_steps: int, *
         body = jax.checkpoint(body)
     final, (records, faults) = lax.scan(body, particles, None, length=n_steps)
     return final, records, faults
-
-
-def _record_template(advance, particles, params):
-    shapes = jax.eval_shape(advance, particles, params, jnp.inf)[1]
-    return shapes
 
 
 def make_chunk(static: Static, buffer_steps: int):

@@ -63,6 +63,7 @@ def summarise(scene, traj, *, t_requested) -> dict:
         max_density_error=float(np.max(s["density_error"])) if have else None,
         max_spray_fraction=float(np.max(s["spray_fraction"])) if have else None,
         max_interior_free_surface=int(np.max(s["n_interior_flagged"])) if have else None,
+        max_interior_low_density=int(np.max(s["n_interior_low_density"])) if have else None,
         max_unanchored=int(np.max(s["n_unanchored"])) if have else None,
         energy_initial=e0,
         energy_max_relative=float(np.max(energy) / e0) if have else None,
@@ -102,12 +103,8 @@ def run_to_directory(config: Config, out, *, progress=True, should_stop=None,
             io.write_frames(out / "frames.npz", traj.frames)
             last_write[0] = now
 
-    interrupted = False
-    try:
-        _, traj = rollout.simulate(scene, progress=progress, on_frame=on_frame,
-                                   raise_on_fault=False, should_stop=should_stop)
-    except KeyboardInterrupt:
-        raise
+    _, traj = rollout.simulate(scene, progress=progress, on_frame=on_frame,
+                               raise_on_fault=False, should_stop=should_stop)
     io.write_frames(out / "frames.npz", traj.frames)
     if traj.series:
         np.savez(out / "series.npz", **traj.series)
@@ -135,4 +132,4 @@ def run_to_directory(config: Config, out, *, progress=True, should_stop=None,
                                           gravity=float(scene.params.gravity))
         plotting.time_series(s, ["dt", "cg_iterations", "n_free_surface", "spray_fraction",
                                  "kinetic_energy", "max_pressure"], out / "diagnostics.png")
-    return dict(summary=summary, trajectory=traj, scene=scene, interrupted=interrupted)
+    return dict(summary=summary, trajectory=traj, scene=scene)

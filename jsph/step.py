@@ -32,7 +32,14 @@ from .state import SEDIMENT, Params, Particles, Static
 
 @dataclass(frozen=True)
 class StepInfo:
-    """Per-step diagnostics (all scalars)."""
+    """Per-step diagnostics (scalars) and ``end_pairs``, the pair geometry at r^{n+1} before
+    the shifting correction (<= 0.1 dx)
+    (reused by the rollout's diagnostics instead of a second distance pass).
+
+    ``n_interior_flagged`` counts flags on particles :func:`surface.interior` calls
+    interior: zero by construction while ``surface_geometry_check`` is on (the audit of
+    the literal density threshold); ``n_interior_low_density`` counts interior particles
+    below ``beta sigma0`` whatever the switch (stretched, sparse regions)."""
     dt: jax.Array
     cg_iterations: jax.Array
     cg_residual: jax.Array
@@ -45,6 +52,7 @@ class StepInfo:
     max_speed: jax.Array
     max_pressure: jax.Array
     min_pressure: jax.Array
+    end_pairs: object
 
 
 jax.tree_util.register_dataclass(
@@ -201,7 +209,8 @@ def make_step(static: Static):
             density_error=jnp.max(jnp.where(inner, jnp.abs(sigma_star / sigma0 - 1.0), 0.0)),
             max_displacement=max_displacement(new.position, neighbors),
             max_speed=jnp.max(kernels.safe_norm(u_new)),
-            max_pressure=jnp.max(p_new), min_pressure=jnp.min(p_new))
+            max_pressure=jnp.max(p_new), min_pressure=jnp.min(p_new),
+            end_pairs=pairs_new)
         return new, step_info
 
     return step_fn

@@ -24,6 +24,8 @@ def _assert_healthy(scene, final, traj, *, interior_flags_until):
     assert pos[:, 0].min() > 0.0 and pos[:, 0].max() < scene.geometry.tank_width
     assert pos[:, 1].min() > 0.0
     assert np.all(s["cg_iterations"] < scene.static.cg_maxiter)
+    # With the default detector this holds by construction (a flag needs an open support);
+    # test_interior_flags_without_geometry_check shows what it guards against.
     early = s["time"] <= interior_flags_until
     assert s["n_interior_flagged"][early].max() == 0
     assert s["spray_fraction"].max() <= 0.05
@@ -77,3 +79,11 @@ def test_neighbour_overflow_reallocates_and_redoes_the_chunk():
     assert traj_small.static.capacity > 16 and not traj_big.reallocations
     np.testing.assert_allclose(np.asarray(final_small.position), np.asarray(final_big.position),
                                rtol=0, atol=1e-6)
+
+
+def test_interior_flags_without_geometry_check():
+    """The literal density threshold (seed eq. 8) alone flags geometrically interior
+    particles of the stretching front before the impact; the default detector does not."""
+    scene, final, traj = _run(0.25, solver=dict(surface_geometry_check="false"))
+    assert traj.series["n_interior_flagged"].max() > 0
+    assert traj.series["n_interior_low_density"].max() > 0

@@ -12,7 +12,7 @@ from ..pairs import Pairs
 
 def laminar(pairs: Pairs, velocity, density, mass, nu):
     """``(nu lap u)_a = sum_b m_b 4 nu (r_ab . grad_a W_ab) / ((rho_a + rho_b)(r_ab^2 + eta^2)) u_ab``
-    (Shao & Lo 2003, eq. 9). Returns [M, 2] m/s^2.
+    (Shao & Lo 2003; Morris, Fox & Zhu 1997). Returns [M, 2] m/s^2.
 
     Args: velocity [M, 2] m/s, density [M] kg/m^3, mass [M] kg, nu [] m^2/s.
     """
