@@ -27,6 +27,7 @@ KIND_NAMES = {FLUID: "fluid", SEDIMENT: "sediment", WALL: "wall"}
 SOURCE_TERMS = ("density_invariant", "divergence_free", "mixed")
 FREE_SURFACE_MODES = ("hard", "soft")
 DTYPES = ("float32", "float64")
+SIDE_WALL_MODES = ("momentum", "hydrostatic", "normal")
 
 
 def _register(cls, data_fields, meta_fields=()):
@@ -138,6 +139,8 @@ class Static:
       soft_width: width k of the soft indicator in units of sigma0.
       mirror_walls: hydrostatic-mirror Neumann walls (method.md §1.3 A); False
         gives the literal ``P_w = P_a`` treatment.
+      side_walls: tangential part of the mirror at vertical walls, one of
+        ``SIDE_WALL_MODES`` (:func:`jsph.physics.walls.mirror_pressure_jump`).
       wall_guard: zero the wall-normal inward velocity within ``0.25 dx`` of a wall.
       gravity_consistent_walls: walls follow the gravity predictor when rho* and
         div u* are evaluated (method.md §7).
@@ -167,6 +170,7 @@ class Static:
     free_surface: str = "hard"
     soft_width: float = 0.01
     mirror_walls: bool = True
+    side_walls: str = "momentum"
     wall_guard: bool = True
     gravity_consistent_walls: bool = True
     tic_gradient: bool = True
@@ -183,6 +187,9 @@ class Static:
         if self.free_surface not in FREE_SURFACE_MODES:
             raise ValueError(
                 f"Static.free_surface = {self.free_surface!r}; allowed: {FREE_SURFACE_MODES}")
+        if self.side_walls not in SIDE_WALL_MODES:
+            raise ValueError(
+                f"Static.side_walls = {self.side_walls!r}; allowed: {SIDE_WALL_MODES}")
         if self.dtype not in DTYPES:
             raise ValueError(f"Static.dtype = {self.dtype!r}; allowed: {DTYPES}")
 

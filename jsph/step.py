@@ -39,7 +39,9 @@ class StepInfo:
     ``n_interior_flagged`` counts flags on particles :func:`surface.interior` calls
     interior: zero by construction while ``surface_geometry_check`` is on (the audit of
     the literal density threshold); ``n_interior_low_density`` counts interior particles
-    below ``beta sigma0`` whatever the switch (stretched, sparse regions)."""
+    below ``beta sigma0`` whatever the switch (stretched, sparse regions).
+    ``interior_number_density`` is the mean of ``sigma^{n+1}`` over the interior particles,
+    1/m^2 (the volume diagnostic)."""
     dt: jax.Array
     cg_iterations: jax.Array
     cg_residual: jax.Array
@@ -48,6 +50,7 @@ class StepInfo:
     n_interior_flagged: jax.Array
     n_interior_low_density: jax.Array
     density_error: jax.Array
+    interior_number_density: jax.Array
     max_displacement: jax.Array
     max_speed: jax.Array
     max_pressure: jax.Array
@@ -65,8 +68,11 @@ def phase_properties(particles: Particles, params: Params, fluid_mass, fluid_res
     sediment = particles.kind == SEDIMENT
     mass = jnp.where(sediment, params.c * fluid_mass, particles.mass)
     rest = jnp.where(sediment, params.c * fluid_rest_density, particles.rest_density)
-    return particles.replace(mass=mass.astype(particles.mass.dtype),
-                             rest_density=rest.astype(particles.rest_density.dtype))
+    # density = m sigma: keep the number density, change the mass
+    density = particles.density * (mass / particles.mass)
+    dtype = particles.mass.dtype
+    return particles.replace(mass=mass.astype(dtype), rest_density=rest.astype(dtype),
+                             density=density.astype(dtype))
 
 
 def reference_number_density(params: Params, static: Static):
@@ -76,7 +82,8 @@ def reference_number_density(params: Params, static: Static):
 
 
 def time_step(particles: Particles, params: Params, static: Static, t_stop=jnp.inf):
-    """``dt = min(courant dx/|u|max, dt_max, 0.25 sqrt(h/|a|max), 0.125 h^2/nu_eff, t_stop - t)``.
+    """``dt = min(courant dx/|u|max, dt_max, 0.25 sqrt(h/|a|max), 0.125 h^2/nu_eff)``, shortened
+    so that ``t_stop`` is reached in equal steps.
 
     Courant on the particle spacing (seed Table 1), the force criterion on the last
     step's acceleration, and the viscous limit including the artificial viscosity
@@ -92,7 +99,14 @@ def time_step(particles: Particles, params: Params, static: Static, t_stop=jnp.i
     nu_eff = params.nu + params.art_visc * params.sound_speed * h / 8.0
     dt_visc = 0.125 * h * h / nu_eff
     dt = jnp.minimum(jnp.minimum(dt_courant, dt_force), jnp.minimum(dt_visc, params.dt_max))
-    return jnp.minimum(dt, t_stop - particles.time)
+    # reach t_stop in equal steps: the remaining time is split into ceil(rest/dt) steps, so
+    # no sliver step is left before an output time (a step of 1e-6 s would make the
+    # div(u*)/dt source, and with it the frame's pressure, meaningless)
+    rest = t_stop - particles.time
+    finite = jnp.isfinite(rest) & (rest > 0)
+    safe_rest = jnp.where(finite, rest, 1.0)
+    n_left = jnp.maximum(jnp.ceil(safe_rest / dt * (1.0 - 1e-6)), 1.0)
+    return jnp.where(finite, jnp.minimum(dt, safe_rest / n_left), jnp.minimum(dt, rest))
 
 
 def make_step(static: Static):
@@ -157,7 +171,10 @@ def make_step(static: Static):
                                           walls.is_horizontal(position[m:], static.tank)])
             n_all = position.shape[0]
             horizontal_pair = horizontal[jnp.minimum(neighbors.idx, n_all - 1)]
-            jump = walls.mirror_pressure_jump(pairs_s, rho_star, params.gravity, horizontal_pair)
+            support = walls.side_wall_support(particles.acceleration[:m], params.gravity,
+                                              static.side_walls)
+            jump = walls.mirror_pressure_jump(pairs_s, rho_star, params.gravity, horizontal_pair,
+                                              support, particles.pressure[:m])
         else:
             jump = jnp.zeros_like(pairs_s.w)
         p_new, info = ppe.solve(pairs_s, density=rho_star, mass=mass, source=source,
@@ -207,6 +224,8 @@ def make_step(static: Static):
             n_interior_flagged=jnp.sum(flagged & inner).astype(jnp.int32),
             n_interior_low_density=jnp.sum(low_density & inner).astype(jnp.int32),
             density_error=jnp.max(jnp.where(inner, jnp.abs(sigma_star / sigma0 - 1.0), 0.0)),
+            interior_number_density=(jnp.sum(jnp.where(inner, sigma_new, 0.0))
+                                     / jnp.maximum(jnp.sum(inner), 1)),
             max_displacement=max_displacement(new.position, neighbors),
             max_speed=jnp.max(kernels.safe_norm(u_new)),
             max_pressure=jnp.max(p_new), min_pressure=jnp.min(p_new),
