@@ -4,7 +4,8 @@
   interior ``rho L(P) = 1.961`` at h = 1.2 dx (exact: 2; -1.9 %), and half of that on the
   flat free surface (top row), where grad P = 0 so only the one-sided second-order part
   survives.
-* The weighted graph Laplacian of ``ppe.pair_weights`` (rows of L scaled by ``-m_a``) is
+* The weighted graph Laplacian of ``ppe.pair_weights`` (the volume form of Shao's
+  Laplacian, rows scaled by ``-V_a``; Shao's own for equal masses and densities) is
   symmetric also for mixed masses, has non-negative weights and a positive diagonal,
   and is SPD once free-surface rows are eliminated.
 * ``ppe.solve`` (Jacobi-PCG) reaches its tolerance and matches ``numpy.linalg.solve`` of the
@@ -186,20 +187,31 @@ def test_pair_weights_symmetric_nonnegative_spd(dtype, seed):
     eig_elim = np.linalg.eigvalsh(a_sym[np.ix_(keep, keep)])
     assert eig_elim.min() > 10.0 * eig_tol
 
-    # rows of the Shao Laplacian scaled by -m_a: sum_b w_ab (P_a - P_b) = -m_a L_a(P)
-    p = np.random.default_rng(seed + 10).normal(0.0, 1.0e3, m)
-    lap = np.asarray(LAPLACIAN(pr, jnp.asarray(p, dtype), rho, mass_j), np.float64)
-    ap = a @ p
-    rtol = {"float32": 1e-4, "float64": 1e-11}[dtype.name]
-    np.testing.assert_allclose(ap, -mass * lap, rtol=rtol, atol=rtol * np.abs(ap).max())
-
-    # wall pairs are mirrors of a (mass m_a, density rho_a): the moving formula with b = a
+    # the volume form (method.md §1.6): w_ab = -4 V_a V_b F_ab / (rho_a + rho_b), V = m / rho;
+    # wall pairs are mirrors of a (V_a, rho_a): -2 V_a^2 F_aw / rho_a
     f_ab = np.asarray(pr.f_ab, np.float64)
     rho64 = np.asarray(rho, np.float64)
-    mirror = -8.0 * mass[:, None] ** 2 * f_ab / (2.0 * rho64[:, None]) ** 2
+    vol = mass / rho64
+    nb = np.minimum(idx, m - 1)
+    expected = -4.0 * vol[:, None] * vol[nb] * f_ab / (rho64[:, None] + rho64[nb])
+    rtol = {"float32": 1e-4, "float64": 1e-11}[dtype.name]
+    np.testing.assert_allclose(np.asarray(w_moving, np.float64),
+                               np.where(np.asarray(pr.moving), expected, 0.0),
+                               rtol=rtol, atol=rtol * np.abs(expected).max())
+    mirror = -2.0 * (vol**2 / rho64)[:, None] * f_ab
     np.testing.assert_allclose(np.asarray(w_wall, np.float64),
                                np.where(np.asarray(pr.wall), mirror, 0.0),
                                rtol=rtol, atol=rtol * mirror.max())
+    # with equal masses and densities it is Shao's Laplacian row scaled by -m_a / rho
+    uniform = jnp.full_like(mass_j, mass[0])
+    rho_u = jnp.full_like(rho, float(np.mean(rho64)))
+    w_u, _ = WEIGHTS(pr, rho_u, uniform)
+    p = np.random.default_rng(seed + 10).normal(0.0, 1.0e3, m)
+    lap = np.asarray(LAPLACIAN(pr, jnp.asarray(p, dtype), rho_u, uniform), np.float64)
+    dense_u = dense_weights(w_u, idx)
+    ap = (np.diag(dense_u.sum(1)) - dense_u) @ p
+    np.testing.assert_allclose(ap, -mass[0] / float(np.mean(rho64)) * lap, rtol=rtol,
+                               atol=rtol * np.abs(ap).max())
 
 
 # ---------------------------------------------------------------- CG solve
@@ -211,7 +223,7 @@ def assembled_system(pr, idx, rho, mass, source, wall_jump, dirichlet):
     a = np.diag(dense.sum(1)) - dense
     s = np.asarray(dirichlet, np.float64)
     keep = 1.0 - s
-    b = (-np.asarray(mass, np.float64) * np.asarray(source, np.float64)
+    b = (-(np.asarray(mass, np.float64) / np.asarray(rho, np.float64)) * np.asarray(source, np.float64)
          + np.sum(np.asarray(w_wall, np.float64) * np.asarray(wall_jump, np.float64), axis=1))
     mat = keep[:, None] * a * keep[None, :] + np.diag(s)
     return mat, keep * b, keep

@@ -5,10 +5,11 @@ Shao & Lo (2003) discretise ``div(grad P / rho)_a`` as
     L_a(P) = sum_b m_b 8 / (rho_a + rho_b)^2 (P_a - P_b) F_ab,
     F_ab = r_ab . grad_a W_ab / (r_ab^2 + eta^2) <= 0,   eta = 0.1 h.
 
-Multiplying row a by ``-m_a`` gives the symmetric weighted graph Laplacian
-(method.md §1.6)
+The solver uses its multi-phase volume form (method.md §1.6), Shao's for equal masses
+and densities, ``L_a(P) = sum_b V_b 4/(rho_a + rho_b) (P_a - P_b) F_ab`` with ``V_b = m_b/rho_b``;
+multiplying row a by ``-V_a`` gives the symmetric weighted graph Laplacian
 
-    sum_b w_ab (P_a - P_b) = -m_a s_a,   w_ab = -8 m_a m_b F_ab / (rho_a + rho_b)^2 = w_ba >= 0,
+    sum_b w_ab (P_a - P_b) = -V_a s_a,   w_ab = -4 V_a V_b F_ab / (rho_a + rho_b) = w_ba >= 0,
 
 which is SPD once the Dirichlet (free-surface) rows are eliminated -- the property CG
 needs, also when masses differ between phases. Free-surface rows are eliminated
@@ -52,11 +53,21 @@ def shao_laplacian(pairs: Pairs, pressure, density, mass):
 
 
 def pair_weights(pairs: Pairs, density, mass):
-    """SPD pair weights: moving ``w_ab`` and wall-mirror ``w_aw`` [M, K] (>= 0), kg^2/(kg/m^3)^2/m^4."""
+    """SPD pair weights: moving ``w_ab`` and wall-mirror ``w_aw`` [M, K] (>= 0), m^4/(kg/m^3)/m^2.
+
+    Volume form ``w_ab = -4 V_a V_b F_ab / (rho_a + rho_b)`` with ``V = m / rho = 1/sigma``
+    (method.md §1.6): row a of ``L_a(P) = sum_b V_b 4/(rho_a + rho_b) (P_a - P_b) F_ab``
+    times ``-V_a``. For equal masses and densities it is Shao's ``m_b 8/(rho_a + rho_b)^2``
+    (up to the row scale; in general they agree to first order in the density variation); at a
+    sediment/water interface Shao's ``m_b / rho_bar`` volume factor is off by
+    ``2c/(1+c)`` (45 % at c = 2.65), this one uses each neighbour's true volume and the
+    flux-continuous harmonic mean ``2/(rho_a + rho_b)`` of ``1/rho``. Wall mirrors have
+    ``V_a, rho_a``."""
+    volume = mass / density
     rho_sum = density[:, None] + pairs.gather(density)
     w_moving = jnp.where(
-        pairs.moving, -8.0 * mass[:, None] * pairs.gather(mass) * pairs.f_ab / rho_sum**2, 0.0)
-    w_wall = jnp.where(pairs.wall, -2.0 * (mass / density)[:, None] ** 2 * pairs.f_ab, 0.0)
+        pairs.moving, -4.0 * volume[:, None] * pairs.gather(volume) * pairs.f_ab / rho_sum, 0.0)
+    w_wall = jnp.where(pairs.wall, -2.0 * (volume**2 / density)[:, None] * pairs.f_ab, 0.0)
     return w_moving, w_wall
 
 
@@ -141,7 +152,7 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
     def matvec(q):
         return keep * laplacian(keep * q) + dirichlet * q
 
-    rhs = keep * (-mass * source + jnp.sum(w_wall * wall_jump, axis=1))
+    rhs = keep * (-(mass / density) * source + jnp.sum(w_wall * wall_jump, axis=1))
     diag = keep**2 * jnp.sum(w_moving, axis=1) + dirichlet
     inv_diag = lax.stop_gradient(jnp.where(diag > 0.0, 1.0 / jnp.where(diag > 0, diag, 1.0), 1.0))
 

@@ -1,6 +1,11 @@
 """Pressure gradient ``(grad P / rho)_a`` for the velocity correction (seed eqs. 16, 19).
 
-* symmetric form (Shao & Lo 2003): ``sum_b m_b (P_a/rho_a^2 + P_b/rho_b^2) grad_a W_ab``;
+* symmetric form (Shao & Lo 2003) in its multi-phase number-density version (Hu & Adams
+  2006, method.md §1.4): ``(1/m_a) sum_b (P_a/sigma_a^2 + P_b/sigma_b^2) grad_a W_ab`` with
+  ``sigma = rho/m``. It equals ``sum_b m_b (P_a/rho_a^2 + P_b/rho_b^2) grad_a W_ab`` for
+  equal masses; with unequal masses that form gives a lattice at rest a spurious force
+  ``(P_a/rho_a^2) sum_b m_b grad W`` across a sediment/water interface (the stratified tank
+  blew up in 0.04 s), this one does not (``sum_b grad W = 0`` on a full lattice);
 * difference form (Cummins & Rudman 1999): ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab``;
 * TIC (tensile-instability control): symmetric where ``P_a >= 0``, difference where
   ``P_a < 0`` (method.md §7), so negative pressure does not pull particles into pairs.
@@ -27,8 +32,11 @@ def gradient(pairs: Pairs, *, pressure, density, mass, wall_jump, tic: bool = Tr
     m_b = pairs.gather(mass)
     p_w = p_a + wall_jump
 
-    sym = (jnp.where(pairs.moving, m_b * (p_a / rho_a**2 + p_b / rho_b**2), 0.0)
-           + jnp.where(pairs.wall, mass[:, None] * (p_a + p_w) / rho_a**2, 0.0))
+    # number-density form: sigma = rho / m (Hu & Adams 2006)
+    sigma_a = rho_a / mass[:, None]
+    sigma_b = rho_b / m_b
+    sym = (jnp.where(pairs.moving, p_a / sigma_a**2 + p_b / sigma_b**2, 0.0)
+           + jnp.where(pairs.wall, (p_a + p_w) / sigma_a**2, 0.0)) / mass[:, None]
     grad_sym = jnp.sum(sym[..., None] * pairs.grad_w, axis=1)
     if not tic:
         return grad_sym
