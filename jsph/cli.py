@@ -1,4 +1,5 @@
-"""Command line: ``jsph run CONFIG [--out DIR] [--set KEY=VALUE ...] [--force]``.
+"""Command line: ``jsph run CONFIG [--out DIR] [--set KEY=VALUE ...] [--force]`` and
+``jsph validate CONFIG|RUN_DIR [--out DIR]`` (exit 1 when a validation target is missed).
 
 Errors in the input are one line on stderr naming the field, the value and what is
 allowed, with exit code 2 and nothing written. A run that stops on a numerical fault
@@ -28,6 +29,13 @@ def _parser():
                      help="override a config value, e.g. --set physics.beta=0.9 (TOML syntax)")
     run.add_argument("--force", action="store_true", help="overwrite an existing output folder")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    val = sub.add_parser("validate", help="compare a run (or a config, run first) with experiment")
+    val.add_argument("target", help="a run folder (with summary.json) or a scene TOML file to run")
+    val.add_argument("--out", default=None, help="output folder when TARGET is a config")
+    val.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="config override when TARGET is a config")
+    val.add_argument("--force", action="store_true", help="overwrite an existing output folder")
+    val.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
@@ -86,10 +94,38 @@ def run_command(args) -> int:
     return EXIT_OK
 
 
+def validate_command(args) -> int:
+    """``jsph validate``: exit 0 if every target is met, 1 if one is not, 2 on bad input."""
+    target = Path(args.target)
+    if target.is_dir():
+        if args.set:
+            print("jsph: error: --set applies only when validating a config file", file=sys.stderr)
+            return EXIT_USAGE
+        out = target
+    else:
+        args.config = args.target
+        code = run_command(args)
+        if code not in (EXIT_OK,):
+            return code
+        out = Path(args.out) if args.out else Path("runs") / target.stem
+    from . import run as run_mod
+    try:
+        rows = run_mod.validate_directory(out)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"jsph: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    print(run_mod.format_table(rows))
+    print(f"front: {run_mod.FRONT_DEFINITION}")
+    print(f"jsph: wrote {out}/validation.json and {out}/validation.png")
+    return EXIT_OK if all(r["passed"] for r in rows) else EXIT_FAULT
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "run":
         return run_command(args)
+    if args.command == "validate":
+        return validate_command(args)
     return EXIT_USAGE
 
 

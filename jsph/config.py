@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .state import DTYPES, FREE_SURFACE_MODES, SOURCE_TERMS
+from .state import DTYPES, FREE_SURFACE_MODES, SIDE_WALL_MODES, SOURCE_TERMS
 
 SCENE_KINDS = ("dam_break", "hydrostatic")
 
@@ -26,9 +26,10 @@ class ConfigError(ValueError):
 
 
 def _spec(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
-          optional=False, doc=""):
+          optional=False, shape=None, doc=""):
     return field(default=default, metadata=dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open,
-                                                 choices=choices, optional=optional, doc=doc))
+                                                 choices=choices, optional=optional, shape=shape,
+                                                 doc=doc))
 
 
 @dataclass(frozen=True)
@@ -82,12 +83,23 @@ class SolverConfig:
                                       doc="AV reference speed, m/s (default 10 sqrt(2 g H))")
     shifting: float = _spec(1.0, lo=0.0, hi=100.0, doc="Fickian shifting coefficient A")
     mirror_walls: bool = _spec(True, doc="hydrostatic-mirror Neumann walls")
+    side_walls: str = _spec("momentum", choices=SIDE_WALL_MODES,
+                            doc="tangential pressure extrapolation at vertical walls")
     wall_guard: bool = _spec(True, doc="kinematic wall guard")
     gravity_consistent_walls: bool = _spec(True, doc="walls follow the gravity predictor")
     tic_gradient: bool = _spec(True, doc="tensile-instability-control gradient")
     cluster_dirichlet: bool = _spec(True, doc="free-floating clusters get P = 0")
     surface_doubling: bool = _spec(True, doc="mirror doubling of the surface gradient")
     surface_geometry_check: bool = _spec(True, doc="flag free surface only where the support is geometrically open")
+
+
+@dataclass(frozen=True)
+class SedimentConfig:
+    boxes: tuple = _spec((), shape="boxes",
+                         doc="sediment boxes [[x_min, x_max, y_min, y_max], ...] inside the water, m")
+    bottom_layer: float = _spec(0.0, lo=0.0, doc="sediment layer at the bottom of the water, m thick")
+    random_fraction: float = _spec(0.0, lo=0.0, hi=1.0, doc="random fraction of the water made sediment")
+    seed: int = _spec(0, lo=0, doc="random seed of random_fraction")
 
 
 @dataclass(frozen=True)
@@ -102,6 +114,7 @@ class Config:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     time: TimeConfig = field(default_factory=TimeConfig)
     solver: SolverConfig = field(default_factory=SolverConfig)
+    sediment: SedimentConfig = field(default_factory=SedimentConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def to_dict(self) -> dict:
@@ -162,6 +175,8 @@ def _check_value(section: str, f: dataclasses.Field, value: Any):
         if meta.get("choices") and value not in meta["choices"]:
             raise ConfigError(f"{name} = {value!r}: allowed values are {', '.join(meta['choices'])}")
         return value
+    if meta.get("shape") == "boxes":
+        return _check_boxes(name, value)
     if base == "tuple":
         if not isinstance(value, (list, tuple)) or not all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
@@ -187,6 +202,26 @@ def _check_value(section: str, f: dataclasses.Field, value: Any):
                     ")" if meta.get("hi_open") or hi is None else "]")
         raise ConfigError(f"{name} = {value!r}: must be in {brackets[0]}{left}, {right}{brackets[1]}")
     return value
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check_boxes(name: str, value):
+    """A list of boxes ``[x_min, x_max, y_min, y_max]`` (m) with min < max."""
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"{name} = {value!r}: must be a list of [x_min, x_max, y_min, y_max] boxes")
+    boxes = []
+    for k, box in enumerate(value):
+        if (not isinstance(box, (list, tuple)) or len(box) != 4
+                or not all(_is_number(x) for x in box)):
+            raise ConfigError(f"{name}[{k}] = {box!r}: must be [x_min, x_max, y_min, y_max] "
+                              "(four finite numbers, m)")
+        if not (box[0] < box[1] and box[2] < box[3]):
+            raise ConfigError(f"{name}[{k}] = {list(box)!r}: needs x_min < x_max and y_min < y_max")
+        boxes.append(tuple(float(x) for x in box))
+    return tuple(boxes)
 
 
 def from_dict(data: dict) -> Config:
@@ -238,9 +273,32 @@ def _check_consistency(config: Config):
     if s.wall_layers * s.dx < 2 * (sv.kappa_max or p.kappa) * s.dx - 1e-12:
         raise ConfigError(f"scene.wall_layers = {s.wall_layers!r}: must cover the kernel support "
                           f"2 kappa = {2 * (sv.kappa_max or p.kappa):.3g} (in dx)")
+    _check_sediment(config)
     if config.time.frame_interval > config.time.t_end:
         raise ConfigError(f"time.frame_interval = {config.time.frame_interval!r}: must not exceed "
                           f"time.t_end = {config.time.t_end!r}")
+
+
+def _check_sediment(config: Config):
+    """Sediment regions must lie inside the water and contain at least one particle."""
+    s, sed = config.scene, config.sediment
+    width = s.tank_width if s.kind == "hydrostatic" else s.column_width
+    if sed.bottom_layer > s.column_height:
+        raise ConfigError(f"sediment.bottom_layer = {sed.bottom_layer!r}: must not exceed "
+                          f"scene.column_height = {s.column_height!r}")
+    if 0 < sed.bottom_layer < s.dx:
+        raise ConfigError(f"sediment.bottom_layer = {sed.bottom_layer!r}: thinner than one "
+                          f"particle (scene.dx = {s.dx!r}); use 0 for none")
+    tol = 1e-9
+    for k, (x0, x1, y0, y1) in enumerate(sed.boxes):
+        if x0 < -tol or y0 < -tol or x1 > width + tol or y1 > s.column_height + tol:
+            raise ConfigError(f"sediment.boxes[{k}] = {[x0, x1, y0, y1]!r}: must lie inside the "
+                              f"water [0, {width!r}] x [0, {s.column_height!r}] m")
+        nx = math.floor(x1 / s.dx - 0.5 + tol) - math.ceil(x0 / s.dx - 0.5 - tol) + 1
+        ny = math.floor(y1 / s.dx - 0.5 + tol) - math.ceil(y0 / s.dx - 0.5 - tol) + 1
+        if nx < 1 or ny < 1:
+            raise ConfigError(f"sediment.boxes[{k}] = {[x0, x1, y0, y1]!r}: contains no particle "
+                              f"centre at scene.dx = {s.dx!r}")
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:

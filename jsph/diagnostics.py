@@ -6,10 +6,13 @@ Definitions (also in the README):
   ``FRONT_MIN_NEIGHBORS = 3`` moving neighbours within the kernel support 2h (isolated
   spray is excluded), plus ``dx/2`` (the particle's own half-spacing), measured from the
   back wall x = 0, so ``Z = x_front / a``.
+* **sediment front** and **sediment centroid**: the same front definition applied to the
+  sediment particles, and their mean position (NaN without sediment).
 * **column height** ``h_column`` [m]: the largest y of such a particle in the first two
   lattice columns next to the back wall (x < 2 dx), plus ``dx/2``.
 * **spray**: fluid particles with fewer than 2 fluid neighbours within 1.5 dx.
-* **volume** [m^2]: ``sum_a 1/sigma_a`` over moving particles.
+* **volume** [m^2]: ``N / <sigma>`` with ``<sigma>`` the mean number density of the
+  geometrically interior particles (surface truncation is not counted as expansion).
 * **energy** [J per unit depth]: kinetic ``sum m |u|^2 / 2`` + potential ``sum m g y``.
 * **density error** (computed in the step): ``max |sigma*_a / sigma0 - 1|`` over
   geometrically interior particles (:func:`jsph.physics.surface.interior`), so kernel
@@ -20,7 +23,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .pairs import Pairs
-from .state import FLUID
+from .state import FLUID, SEDIMENT
 
 FRONT_MIN_NEIGHBORS = 3
 SPRAY_RADIUS = 1.5      # dx
@@ -32,11 +35,21 @@ def support_counts(pairs: Pairs):
     return jnp.sum(pairs.moving, axis=1)
 
 
-def front_position(position, kind, counts, dx):
-    """Water front x [m] (see module docstring); counts: moving neighbours within 2h."""
+def front_position(position, kind, counts, dx, phase=FLUID):
+    """Front x [m] of the particles of kind ``phase`` (water by default; see module
+    docstring); counts: moving neighbours within 2h. NaN if the phase has no particle."""
     m = counts.shape[0]
-    ok = (kind[:m] == FLUID) & (counts >= FRONT_MIN_NEIGHBORS)
-    return jnp.max(jnp.where(ok, position[:m, 0], -jnp.inf)) + 0.5 * dx
+    ok = (kind[:m] == phase) & (counts >= FRONT_MIN_NEIGHBORS)
+    front = jnp.max(jnp.where(ok, position[:m, 0], -jnp.inf)) + 0.5 * dx
+    return jnp.where(jnp.any(ok), front, jnp.nan)
+
+
+def centroid(position, kind, phase=SEDIMENT):
+    """Mean position (x, y) [m] of the particles of kind ``phase``; NaN if there are none."""
+    sel = kind == phase
+    n = jnp.sum(sel)
+    mean = jnp.sum(jnp.where(sel[:, None], position, 0.0), axis=0) / jnp.maximum(n, 1)
+    return jnp.where(n > 0, mean, jnp.nan)
 
 
 def column_height(position, kind, counts, dx, x_wall=0.0):
@@ -64,6 +77,10 @@ def energy(position, velocity, mass, kind, gravity):
     return ke, pe
 
 
-def volume(density, mass, n_moving):
-    """``sum 1/sigma_a = sum m_a / rho_a`` over moving particles, m^2 per unit depth."""
-    return jnp.sum(mass[:n_moving] / density[:n_moving])
+def volume(interior_number_density, n_moving):
+    """Fluid volume ``N / <sigma>_interior``, m^2 per unit depth.
+
+    Every moving particle is given the mean specific volume of the interior particles
+    (``1/sigma``), so kernel truncation at the free surface and spray do not count as
+    expansion; the relative drift ``V(t)/V(0) - 1`` is the mean interior compression."""
+    return n_moving / interior_number_density

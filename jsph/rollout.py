@@ -24,7 +24,7 @@ import numpy as np
 from jax import lax
 
 from . import diagnostics, neighbors
-from .state import FLUID, Params, Particles, Static
+from .state import SEDIMENT, Params, Particles, Static
 from .step import make_step, phase_properties, reference_number_density
 
 # fault bits of the per-step fault word
@@ -66,6 +66,7 @@ def make_advance(static: Static):
         new, info = step_fn(particles, nbrs, params, t_stop)
         counts = diagnostics.support_counts(info.end_pairs)
         ke, pe = diagnostics.energy(new.position, new.velocity, new.mass, new.kind, params.gravity)
+        sediment_centroid = diagnostics.centroid(new.position[:m], new.kind[:m])
         record = dict(
             time=new.time, dt=info.dt, cg_iterations=info.cg_iterations,
             cg_residual=info.cg_residual, n_free_surface=info.n_free_surface,
@@ -74,8 +75,11 @@ def make_advance(static: Static):
             front=diagnostics.front_position(new.position, new.kind, counts, static.dx),
             column_height=diagnostics.column_height(new.position, new.kind, counts, static.dx,
                                                     static.tank[0]),
+            sediment_front=diagnostics.front_position(new.position, new.kind, counts, static.dx,
+                                                      SEDIMENT),
+            sediment_centroid_x=sediment_centroid[0], sediment_centroid_y=sediment_centroid[1],
             kinetic_energy=ke, potential_energy=pe,
-            volume=diagnostics.volume(new.density, new.mass, m),
+            volume=diagnostics.volume(info.interior_number_density, m),
             density_error=info.density_error,
             spray_fraction=diagnostics.spray_fraction(info.end_pairs, new.kind, static.dx),
             max_speed=info.max_speed, max_pressure=info.max_pressure,

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import io, plotting, rollout, scenes, validation
 from .config import Config
-from .state import WALL
+from .state import SEDIMENT, WALL
 
 FRAME_WRITE_INTERVAL_S = 2.0  # rewrite frames.npz at most this often (and always at the end)
 
@@ -29,24 +29,39 @@ def summarise(scene, traj, *, t_requested) -> dict:
     s = traj.series
     frames_t = np.asarray(traj.frames["t"])
     have = len(s.get("time", [])) > 0
-    # diagnostics at frame times (each frame time is hit exactly by a step)
-    if have:
-        k = np.searchsorted(s["time"], frames_t - 1e-9)
-        k = np.clip(k, 0, len(s["time"]) - 1)
-        front = [[float(t), float(x)] for t, x in zip(frames_t[1:], s["front"][k[1:]])]
-        height = [[float(t), float(x)] for t, x in zip(frames_t[1:], s["column_height"][k[1:]])]
-        spray = [[float(t), float(x)] for t, x in zip(frames_t[1:], s["spray_fraction"][k[1:]])]
-    else:
-        front, height, spray = [], [], []
     g = scene.geometry
-    x0 = g.column_width
-    h0 = g.column_height
-    front = [[0.0, x0]] + front
-    height = [[0.0, h0]] + height
+    if have:  # diagnostics at frame times (each frame time is hit exactly by a step)
+        k = np.clip(np.searchsorted(s["time"], frames_t - 1e-9), 0, len(s["time"]) - 1)[1:]
+
+        def at_frames(values, start):
+            return [[0.0, start]] + [[float(t), float(v)] for t, v in zip(frames_t[1:], values[k])]
+
+        def per_frame_max(values):
+            edges = np.r_[0, k + 1]
+            return [[float(t), float(np.max(values[a:b])) if b > a else None]
+                    for t, a, b in zip(frames_t[1:], edges[:-1], edges[1:])]
+    moving = np.asarray(scene.particles.kind) != WALL
+    mass = np.asarray(scene.particles.mass)[moving]
+    e0 = float(mass.sum() * float(scene.params.gravity)
+               * np.average(np.asarray(scene.particles.position)[moving, 1], weights=mass))
     energy = (s["kinetic_energy"] + s["potential_energy"]) if have else np.zeros(0)
-    e0 = float(np.asarray(scene.particles.mass)[np.asarray(scene.particles.kind) != WALL].sum()
-               * float(scene.params.gravity)
-               * np.asarray(scene.particles.position)[np.asarray(scene.particles.kind) != WALL, 1].mean())
+    volume = s["volume"] / s["volume"][0] if have else np.zeros(0)
+    series = {}
+    if have:
+        series = dict(
+            front=at_frames(s["front"], g.column_width),
+            column_height=at_frames(s["column_height"], g.column_height),
+            spray_fraction=at_frames(s["spray_fraction"], 0.0),
+            volume_relative=at_frames(volume, 1.0),
+            energy_relative=at_frames(energy / e0, 1.0),
+            interior_free_surface=per_frame_max(s["n_interior_flagged"]),
+            cg_iterations=per_frame_max(s["cg_iterations"]))
+        if scene.n_sediment > 0:
+            p0 = np.asarray(scene.particles.position)[np.asarray(scene.particles.kind) == SEDIMENT]
+            series.update(
+                sediment_front=at_frames(s["sediment_front"], float(p0[:, 0].max() + 0.5 * g.dx)),
+                sediment_centroid_x=at_frames(s["sediment_centroid_x"], float(p0[:, 0].mean())),
+                sediment_centroid_y=at_frames(s["sediment_centroid_y"], float(p0[:, 1].mean())))
     summary = dict(
         scene=scene.name, n_fluid=scene.n_fluid, n_sediment=scene.n_sediment, n_wall=scene.n_wall,
         dx=g.dx, steps=traj.steps,
@@ -67,11 +82,13 @@ def summarise(scene, traj, *, t_requested) -> dict:
         max_unanchored=int(np.max(s["n_unanchored"])) if have else None,
         energy_initial=e0,
         energy_max_relative=float(np.max(energy) / e0) if have else None,
+        volume_drift_max=float(np.max(np.abs(volume - 1.0))) if have else None,
         max_neighbors=int(np.max(s["max_neighbors"])) if have else None,
         neighbor_capacity=traj.static.capacity if traj.static else scene.static.capacity,
         reallocations=[list(r) for r in traj.reallocations],
         source_term=scene.static.source,
-        front=front, column_height=height, spray_fraction=spray,
+        c=float(scene.params.c),
+        **series,
     )
     if have and scene.name == "dam_break":
         summary["front_error_martin_moyce"] = validation.front_error(
@@ -133,3 +150,62 @@ def run_to_directory(config: Config, out, *, progress=True, should_stop=None,
         plotting.time_series(s, ["dt", "cg_iterations", "n_free_surface", "spray_fraction",
                                  "kinetic_energy", "max_pressure"], out / "diagnostics.png")
     return dict(summary=summary, trajectory=traj, scene=scene)
+
+
+def validate_directory(out) -> list[dict]:
+    """Compare the run in ``out`` with every reference that fits its scene; writes
+    ``validation.json`` and ``validation.png`` there and returns the table rows.
+
+    Dam break: Martin & Moyce Table 2 / Fig. 3 and Koshizuka & Oka fronts, Table 6 column
+    height (:func:`jsph.validation.dam_break_report`). Tank at rest: the exact layered
+    hydrostatic state (:func:`jsph.validation.hydrostatic_report`)."""
+    from . import config as config_mod
+    out = Path(out)
+    for name in ("config.toml", "series.npz", "frames.npz"):
+        if not (out / name).is_file():
+            raise FileNotFoundError(f"{str(out)!r}: no {name}; is this a jsph run folder?")
+    cfg = config_mod.load(out / "config.toml")
+    scene = scenes.build(cfg)
+    with np.load(out / "series.npz") as data:
+        s = {k: data[k] for k in data.files}
+    frames = io.read_frames(out / "frames.npz")
+    g, gravity = scene.geometry, float(scene.params.gravity)
+    if scene.name == "dam_break":
+        rows = validation.dam_break_report(s["time"], s["front"], s["column_height"],
+                                           g.column_width, gravity=gravity)
+        plotting.validation_figure(np.r_[0.0, s["time"]], np.r_[g.column_width, s["front"]],
+                                   np.r_[g.column_height, s["column_height"]], g.column_width,
+                                   out / "validation.png", gravity=gravity,
+                                   time_shift=validation.TIME_SHIFT_T)
+    else:
+        rows = validation.hydrostatic_report(
+            frames, s, np.asarray(phase_rest_density(scene)), frames["kind"],
+            scene.static.n_moving, g.dx, gravity, g.column_height)
+        plotting.hydrostatic_figure(frames, np.asarray(phase_rest_density(scene)),
+                                    scene.static.n_moving, g.dx, gravity,
+                                    out / "validation.png")
+    io.write_json(out / "validation.json", dict(
+        scene=scene.name, dx=g.dx, rows=rows, passed=all(r["passed"] for r in rows),
+        front_definition=FRONT_DEFINITION, time_shift_T=validation.TIME_SHIFT_T))
+    return rows
+
+
+FRONT_DEFINITION = ("largest x of a water particle with at least 3 moving neighbours within "
+                    "the kernel support 2h (isolated spray excluded), plus dx/2, measured from "
+                    "the back wall x = 0; Z = x_front / a with a = the lattice column width")
+
+
+def phase_rest_density(scene):
+    """Rest density of every particle with c applied, kg/m^3."""
+    kind = np.asarray(scene.particles.kind)
+    return np.where(kind == SEDIMENT, float(scene.params.c), 1.0) * scene.fluid_rest_density
+
+
+def format_table(rows) -> str:
+    """The validation table as aligned text."""
+    head = f"{'dataset':24s} {'quantity':38s} {'points':>6s} {'mean':>9s} {'max':>9s}  {'target':14s} result"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['dataset']:24s} {r['quantity']:38s} {r['points']:6d} {r['mean']:9.4f} "
+                     f"{r['max']:9.4f}  {r['target']:14s} {'pass' if r['passed'] else 'FAIL'}")
+    return "\n".join(lines)

@@ -7,8 +7,10 @@
 Particles sit on the lattice ``((i + 1/2) dx, (j + 1/2) dx)``; walls are ``wall_layers``
 layers of fixed particles on the same lattice below ``y = 0`` and outside ``x = 0`` and
 ``x = tank_width``, ``wall_height`` high. Moving particles come first, walls last.
-Each particle's mass is ``rho0 dx^2`` (per unit depth) for c = 1; sediment scaling by c
-is applied inside the jitted step (:func:`jsph.step.phase_properties`).
+Each water particle's mass is ``rho0 dx^2`` (per unit depth); particles marked sediment by
+the ``[sediment]`` section (boxes, a bottom layer, a random fraction) get ``c`` times the
+mass and rest density. The scaling by c is re-applied inside the jitted step
+(:func:`jsph.step.phase_properties`) so that c is a differentiable parameter.
 """
 from __future__ import annotations
 
@@ -18,10 +20,10 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from . import kernels
+from . import kernels, validation
 from .config import Config
 from .neighbors import estimate_capacity
-from .state import FLUID, WALL, Params, Particles, Static
+from .state import FLUID, SEDIMENT, WALL, Params, Particles, Static
 
 
 @dataclass(frozen=True)
@@ -82,6 +84,19 @@ def wall_particles(tank_width, wall_height, dx, layers, lid=False):
     return np.concatenate(parts)
 
 
+def sediment_mask(position, config: Config):
+    """Which water particles are sediment (``[sediment]`` section), [n] bool: centres
+    inside a box, below ``bottom_layer``, or drawn with probability ``random_fraction``."""
+    sed = config.sediment
+    x, y = position[:, 0], position[:, 1]
+    mask = y < sed.bottom_layer
+    for x0, x1, y0, y1 in sed.boxes:
+        mask |= (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+    if sed.random_fraction > 0:
+        mask |= np.random.default_rng(sed.seed).random(len(position)) < sed.random_fraction
+    return mask
+
+
 def build(config: Config) -> Scene:
     """Build the scene described by ``config`` (see :mod:`jsph.config`)."""
     s, ph, tm, sv = config.scene, config.physics, config.time, config.solver
@@ -94,7 +109,10 @@ def build(config: Config) -> Scene:
     walls = wall_particles(s.tank_width, s.wall_height, dx, s.wall_layers, lid=s.lid)
     position = np.concatenate([fluid, walls])
     n_moving, n = len(fluid), len(position)
-    kind = np.concatenate([np.full(n_moving, FLUID), np.full(len(walls), WALL)]).astype(np.int8)
+    water_kind = np.where(sediment_mask(fluid, config), SEDIMENT, FLUID)
+    kind = np.concatenate([water_kind, np.full(len(walls), WALL)]).astype(np.int8)
+    # moving particles carry their own mass and rest density (seed eqs. 21-22)
+    phase = np.where(kind == SEDIMENT, ph.c, 1.0)
 
     dtype = jnp.float64 if sv.dtype == "float64" else jnp.float32
     kappa_max = sv.kappa_max if sv.kappa_max is not None else ph.kappa
@@ -114,7 +132,8 @@ def build(config: Config) -> Scene:
                    s.wall_height + (layers * dx if s.lid else 0.0) + margin),
         tank=(0.0, s.tank_width, 0.0, _cells(s.wall_height, dx) * dx if s.lid else math.inf),
         cg_tol=sv.cg_tol, cg_maxiter=sv.cg_maxiter, source=sv.source,
-        free_surface=sv.free_surface, mirror_walls=sv.mirror_walls, wall_guard=sv.wall_guard,
+        free_surface=sv.free_surface, mirror_walls=sv.mirror_walls, side_walls=sv.side_walls,
+        wall_guard=sv.wall_guard,
         gravity_consistent_walls=sv.gravity_consistent_walls, tic_gradient=sv.tic_gradient,
         cluster_dirichlet=sv.cluster_dirichlet, surface_doubling=sv.surface_doubling,
         surface_geometry_check=sv.surface_geometry_check,
@@ -131,14 +150,16 @@ def build(config: Config) -> Scene:
     fluid_mass = ph.rho0 * dx * dx
     h = ph.kappa * dx
     sigma0 = float(kernels.lattice_number_density(h, dx, layers=int(2 * kappa_max) + 2))
-    # hydrostatic initial pressure as the first warm start (the PPE re-solves it at step 1)
-    p0 = np.where(kind != WALL, ph.rho0 * ph.gravity
-                  * (_cells(s.column_height, dx) * dx - position[:, 1]), 0.0)
+    mass = fluid_mass * phase
+    rest_density = ph.rho0 * phase
+    p0 = np.zeros(n)
+    # layered hydrostatic pressure as the first warm start (the PPE re-solves it at step 1)
+    p0[:n_moving] = validation.hydrostatic_pressure_exact(fluid, rest_density[:n_moving], dx,
+                                                          ph.gravity)
     particles = Particles(
         position=jnp.asarray(position, dtype), velocity=jnp.zeros((n, 2), dtype),
-        pressure=jnp.asarray(np.maximum(p0, 0.0), dtype),
-        density=jnp.full((n,), fluid_mass * sigma0, dtype),
-        mass=jnp.full((n,), fluid_mass, dtype), rest_density=jnp.full((n,), ph.rho0, dtype),
+        pressure=jnp.asarray(p0, dtype), density=jnp.asarray(mass * sigma0, dtype),
+        mass=jnp.asarray(mass, dtype), rest_density=jnp.asarray(rest_density, dtype),
         kind=jnp.asarray(kind), acceleration=jnp.zeros((n, 2), dtype),
         time=jnp.zeros((), dtype), step=jnp.zeros((), jnp.int32))
     # the lattice realises the column as whole cells: a = nx dx (0.144 m for 0.146 at dx 0.008)

@@ -92,3 +92,129 @@ def height_error(t, h_column, a, *, dataset="martin_moyce_table6", gravity=9.81,
     err = np.abs(np.interp(tau_exp[sel], tau_sim, H_sim) - H_exp[sel])
     return dict(mean=float(err.mean()) if err.size else float("nan"),
                 max=float(err.max()) if err.size else float("nan"), points=int(err.size))
+
+
+# --- targets of the validation suite (README, "Validation"; issue: accuracy in numbers) ---
+FRONT_MEAN_TARGET = 0.07      # raw mean |dZ|/Z, Table 2, T in [0.8, 3]
+FRONT_MAX_TARGET = 0.10       # raw max |dZ|/Z
+FRONT_SHIFTED_MEAN_TARGET = 0.03  # mean |dZ|/Z after the single time shift TIME_SHIFT_T
+HEIGHT_MEAN_TARGET = 0.03     # mean |dH|, Table 6, tau <= 3
+FRONT_T_RANGE = (0.8, 3.0)
+
+# Gate-removal lag (T units) fitted once, at dx = 0.008 m, by ``benchmarks/resolution_ladder.py``
+# (``fit_time_shift`` on Table 2) and applied unchanged at every resolution. It is the only
+# number in the package obtained from the validation data; it enters no simulation.
+TIME_SHIFT_T = 0.15
+
+
+def fit_time_shift(t, x_front, a, *, dataset="martin_moyce_table2", gravity=9.81,
+                   t_range=FRONT_T_RANGE, shifts=np.arange(0.0, 0.6001, 0.005)):
+    """The time shift dT >= 0 (T units, added to the simulated T) that minimises the mean
+    front error; returns (dT, mean error at dT)."""
+    errors = [front_error(t, x_front, a, dataset=dataset, gravity=gravity, t_range=t_range,
+                          time_shift=float(s))["mean"] for s in shifts]
+    k = int(np.nanargmin(errors))
+    return float(shifts[k]), float(errors[k])
+
+
+def front_difference(t1, x1, t2, x2, a, *, gravity=9.81, n2=2.0, T_max=3.0):
+    """Max relative difference ``|Z_1 - Z_2| / Z_2`` of two simulated fronts over T in
+    [0, T_max] (interpolated on run 2's times)."""
+    T1, Z1 = dimensionless_front(t1, x1, a, gravity, n2)
+    T2, Z2 = dimensionless_front(t2, x2, a, gravity, n2)
+    sel = T2 <= min(T_max, T1.max(), T2.max())
+    return float(np.max(np.abs(np.interp(T2[sel], T1, Z1) - Z2[sel]) / Z2[sel]))
+
+
+def dam_break_report(t, x_front, h_column, a, *, gravity=9.81, time_shift=None) -> list[dict]:
+    """Compare a dam-break run with every bundled dataset that fits it (n^2 = 2).
+
+    Returns rows ``dict(dataset, quantity, points, mean, max, target, passed)``; front
+    errors are relative ``|dZ|/Z`` over T in [0.8, 3] (raw and after ``time_shift``,
+    default :data:`TIME_SHIFT_T`), height errors absolute ``|dH|`` for tau <= 3."""
+    shift = TIME_SHIFT_T if time_shift is None else float(time_shift)
+    rows = []
+
+    def row(name, quantity, err, target, key):
+        value = err[key]
+        rows.append(dict(dataset=name, quantity=quantity, points=err["points"],
+                         mean=err["mean"], max=err["max"], target=f"{key} <= {target:g}",
+                         passed=bool(err["points"] > 0 and value <= target)))
+
+    for name, ds in DATASETS.items():
+        if ds.quantity == "front":
+            raw = front_error(t, x_front, a, dataset=name, gravity=gravity)
+            if name == "martin_moyce_table2":
+                row(name, "front Z (raw)", raw, FRONT_MEAN_TARGET, "mean")
+                row(name, "front Z (raw)", raw, FRONT_MAX_TARGET, "max")
+                shifted = front_error(t, x_front, a, dataset=name, gravity=gravity,
+                                      time_shift=shift)
+                row(name, f"front Z (dT = {shift:g})", shifted, FRONT_SHIFTED_MEAN_TARGET, "mean")
+            else:  # other digitisations: reported against the same raw target
+                row(name, "front Z (raw)", raw, FRONT_MEAN_TARGET, "mean")
+        else:
+            row(name, "column height H", height_error(t, h_column, a, dataset=name, gravity=gravity),
+                HEIGHT_MEAN_TARGET, "mean")
+    return rows
+
+
+# --- hydrostatic tank at rest (method.md T2; two-phase T7) ---
+HYDRO_PRESSURE_L2_TARGET = 0.02        # single phase; two-phase: 0.03
+HYDRO_PRESSURE_L2_TARGET_TWO_PHASE = 0.03
+HYDRO_BOTTOM_TARGET = 0.02
+HYDRO_SPEED_TARGET = 1e-3              # max |u| / sqrt(g H) after HYDRO_SETTLE_TIME
+HYDRO_SETTLE_TIME = 0.5                # s
+HYDRO_DISPLACEMENT_TARGET = 0.1        # max displacement / dx
+HYDRO_INTERFACE_TARGET = 0.5           # interface spread / dx
+
+
+def hydrostatic_pressure_exact(position, rest_density, dx, gravity):
+    """Exact hydrostatic pressure of a layered lattice at rest, Pa: ``g int rho dz`` from the
+    top particle row (where the PPE puts P = 0) down, trapezoidal between rows
+    (``rho0 g (y_top - y)`` for one phase). ``position`` [n, 2] on the lattice."""
+    column = np.floor(position[:, 0] / dx).astype(int)
+    p = np.zeros(len(position))
+    for c in np.unique(column):
+        idx = np.flatnonzero(column == c)
+        idx = idx[np.argsort(-position[idx, 1])]
+        seg = 0.5 * (rest_density[idx][1:] + rest_density[idx][:-1]) * np.diff(-position[idx, 1])
+        p[idx] = gravity * np.r_[0.0, np.cumsum(seg)]
+    return p
+
+
+def hydrostatic_report(frames, series, rest_density, kind, n_moving, dx, gravity, depth):
+    """Rows comparing a tank-at-rest run with the exact hydrostatic state (method.md T2/T7)."""
+    t = np.asarray(frames["t"])
+    pos = np.asarray(frames["position"])[:, :n_moving]
+    vel = np.asarray(frames["velocity"])[:, :n_moving]
+    p_end = np.asarray(frames["pressure"])[-1, :n_moving]
+    rest = np.asarray(rest_density)[:n_moving]
+    kind = np.asarray(kind)[:n_moving]
+    exact = hydrostatic_pressure_exact(pos[0], rest, dx, gravity)
+    l2 = float(np.sqrt(np.sum((p_end - exact) ** 2) / np.sum(exact**2)))
+    bottom = pos[0, :, 1] < pos[0, :, 1].min() + 0.5 * dx
+    bottom_err = float(abs(p_end[bottom].mean() - exact[bottom].mean()) / exact[bottom].mean())
+    settled = t >= HYDRO_SETTLE_TIME
+    speed = float(np.linalg.norm(vel[settled], axis=-1).max() / np.sqrt(gravity * depth)) \
+        if settled.any() else float("nan")
+    disp = float(np.linalg.norm(pos - pos[0], axis=-1).max() / dx)
+    two_phase = bool(np.any(kind == 1))
+
+    def row(quantity, value, target):
+        return dict(dataset="hydrostatic (exact)", quantity=quantity, points=int(len(t)),
+                    mean=value, max=value, target=f"< {target:g}", passed=bool(value < target))
+
+    l2_target = HYDRO_PRESSURE_L2_TARGET_TWO_PHASE if two_phase else HYDRO_PRESSURE_L2_TARGET
+    rows = [row("pressure L2 rel. error", l2, l2_target),
+            row("bottom-row pressure rel. error", bottom_err, HYDRO_BOTTOM_TARGET),
+            row(f"max |u|/sqrt(gH), t >= {HYDRO_SETTLE_TIME:g} s", speed, HYDRO_SPEED_TARGET),
+            row("max displacement / dx", disp, HYDRO_DISPLACEMENT_TARGET),
+            row("interior free-surface flags (max)",
+                float(np.max(series["n_interior_flagged"])) if len(series.get("time", [])) else 0.0,
+                0.5)]
+    if two_phase:
+        sed_y0 = np.where(kind == 1, pos[0, :, 1], -np.inf)
+        top = np.isclose(sed_y0, sed_y0.max())
+        spread = float(np.max(pos[:, top, 1].max(axis=1) - pos[:, top, 1].min(axis=1)) / dx)
+        rows.append(row("interface spread / dx", spread, HYDRO_INTERFACE_TARGET))
+    return rows

@@ -1,0 +1,106 @@
+"""Dam-break resolution ladder against Martin & Moyce (1952): the README's validation table.
+
+Usage:  python benchmarks/resolution_ladder.py [DX ...] [--t-end 0.4] [--out docs] [--readme README.md]
+
+Runs the default dam break (configs/dam_break.toml, nothing tuned to the data) at each dx
+(default 0.016 0.008 0.004), all with the same physical setup, to ``t_end`` (0.4 s covers
+T <= 4.7 and tau <= 3.3). For every run it measures the front error against Table 2
+(T in [0.8, 3], raw and after one time shift dT), the residual-column-height error against
+Table 6 (tau <= 3), the volume drift and the energy. dT is fitted once, on the dx = 0.008
+run, and applied unchanged at every resolution. Writes ``OUT/validation_ladder.json``,
+``OUT/validation_ladder.md`` and ``OUT/validation_front.png``, and replaces the table
+between ``<!-- ladder:start -->`` and ``<!-- ladder:end -->`` in the README.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from jsph import config, plotting, rollout, scenes, validation
+
+ROOT = Path(__file__).resolve().parents[1]
+FIT_DX = 0.008
+
+
+def run(dx: float, t_end: float) -> dict:
+    cfg = config.load(ROOT / "configs" / "dam_break.toml",
+                      [f"scene.dx={dx!r}", f"time.t_end={t_end!r}", "time.frame_interval=0.01"])
+    scene = scenes.build(cfg)
+    start = time.perf_counter()
+    _, traj = rollout.simulate(scene, progress=False, raise_on_fault=False)
+    s = traj.series
+    energy = s["kinetic_energy"] + s["potential_energy"]
+    a = scene.geometry.column_width
+    return dict(
+        dx=dx, particles=scene.n_fluid, n_total=int(scene.static.n), steps=traj.steps,
+        t_end=float(traj.final.time), fault=traj.fault_message or None,
+        wall_time_s=traj.wall_time_s, compile_time_s=traj.compile_time_s,
+        total_time_s=time.perf_counter() - start, a=a,
+        cg_mean=float(np.mean(s["cg_iterations"])),
+        volume_drift_max=float(np.max(np.abs(s["volume"] / s["volume"][0] - 1.0))),
+        energy_max_relative=float(np.max(energy) / energy[0]),
+        front_raw=validation.front_error(s["time"], s["front"], a),
+        height=validation.height_error(s["time"], s["column_height"], a),
+        t=s["time"], front=s["front"], column_height=s["column_height"])
+
+
+def table(rows, shift) -> str:
+    head = ("| dx (m) | fluid particles | steps | wall time (s) | front mean / max, raw | "
+            f"front mean, dT = {shift:g} | height mean / max | volume drift | E_max/E0 |\n"
+            "|---|---|---|---|---|---|---|---|---|\n")
+    lines = [f"| {r['dx']:g} | {r['particles']} | {r['steps']} | {r['wall_time_s']:.0f} "
+             f"(+{r['compile_time_s']:.0f} compile) | {100 * r['front_raw']['mean']:.1f} % / "
+             f"{100 * r['front_raw']['max']:.1f} % | {100 * r['front_shifted']['mean']:.1f} % | "
+             f"{r['height']['mean']:.3f} / {r['height']['max']:.3f} | "
+             f"{100 * r['volume_drift_max']:.2f} % | {r['energy_max_relative']:.5f} |"
+             for r in rows]
+    return head + "\n".join(lines) + "\n"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("dx", nargs="*", type=float, default=[0.016, 0.008, 0.004])
+    ap.add_argument("--t-end", type=float, default=0.4)
+    ap.add_argument("--out", default=str(ROOT / "docs"))
+    ap.add_argument("--readme", default=str(ROOT / "README.md"))
+    args = ap.parse_args()
+    if FIT_DX not in args.dx:
+        raise SystemExit(f"the ladder must include dx = {FIT_DX} (dT is fitted there)")
+    rows = [run(dx, args.t_end) for dx in sorted(args.dx, reverse=True)]
+    fit = next(r for r in rows if r["dx"] == FIT_DX)
+    shift, _ = validation.fit_time_shift(fit["t"], fit["front"], fit["a"])
+    for r in rows:
+        r["front_shifted"] = validation.front_error(r["t"], r["front"], r["a"], time_shift=shift)
+    for coarse, fine in zip(rows, rows[1:]):
+        fine["front_difference_to_coarser"] = validation.front_difference(
+            coarse["t"], coarse["front"], fine["t"], fine["front"], fine["a"])
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    plotting.front_vs_experiment([(np.r_[0.0, r["t"]], np.r_[r["a"], r["front"]]) for r in rows],
+                                 fit["a"], out / "validation_front.png",
+                                 labels=[f"jsph dx = {r['dx']:g} m" for r in rows])
+    md = table(rows, shift)
+    conv = "; ".join(f"dx {r['dx']:g} vs {2 * r['dx']:g}: {100 * r['front_difference_to_coarser']:.1f} %"
+                     for r in rows if "front_difference_to_coarser" in r)
+    md += (f"\nTime shift dT = {shift:g} (T units) fitted at dx = {FIT_DX}. Front convergence "
+           f"(max |dZ|/Z over T in [0, 3]): {conv}. Produced by `benchmarks/resolution_ladder.py` "
+           f"(t_end = {args.t_end} s, {platform.processor() or platform.machine()}, float32).\n")
+    (out / "validation_ladder.md").write_text(md)
+    keep = [{k: v for k, v in r.items() if k not in ("t", "front", "column_height")} for r in rows]
+    (out / "validation_ladder.json").write_text(json.dumps(dict(time_shift_T=shift, runs=keep), indent=2))
+    readme = Path(args.readme)
+    text = readme.read_text() if readme.is_file() else ""
+    a, b = "<!-- ladder:start -->", "<!-- ladder:end -->"
+    if a in text and b in text:
+        text = text[: text.index(a) + len(a)] + "\n" + md + text[text.index(b):]
+        readme.write_text(text)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,146 @@
+"""Multi-phase (MPM-I-SPH): sediment particles with m_s = c m_f, rho_s = c rho_f (seed
+eqs. 21-22) in the same solver as water; method.md T7 and the seed's Figure 8 comparison."""
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jsph import config, rollout, scenes, validation
+from jsph import run as run_mod
+from jsph.state import SEDIMENT
+from jsph.step import phase_properties
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = ["scene.dx=0.016", "time.frame_interval=0.05"]
+
+
+def _run(path, overrides, t_end):
+    scene = scenes.build(config.load(ROOT / "configs" / path, overrides))
+    final, traj = rollout.simulate(scene, t_end=t_end, progress=False, raise_on_fault=False)
+    return scene, final, traj
+
+
+def test_c_equal_one_is_identical_to_single_phase():
+    """Marking a layer as sediment with c = 1 changes nothing, to the last bit."""
+    _, water, _ = _run("dam_break.toml", SMALL, 0.15)
+    scene, layered, _ = _run("dam_break.toml", SMALL + ["sediment.bottom_layer=0.064",
+                                                        "sediment.boxes=[[0.1, 0.144, 0.2, 0.28]]"], 0.15)
+    assert scene.n_sediment > 0
+    for name in ("position", "velocity", "pressure", "density"):
+        np.testing.assert_array_equal(np.asarray(getattr(water, name)),
+                                      np.asarray(getattr(layered, name)), err_msg=name)
+
+
+def test_sediment_regions_mark_the_right_particles():
+    cfg = config.loads("", ["sediment.bottom_layer=0.016", "sediment.boxes=[[0.0, 0.04, 0.2, 0.24]]",
+                            "physics.c=2.65"])
+    scene = scenes.build(cfg)
+    m = scene.static.n_moving
+    pos = np.asarray(scene.particles.position)[:m]
+    sed = np.asarray(scene.particles.kind)[:m] == SEDIMENT
+    expected = (pos[:, 1] < 0.016) | ((pos[:, 0] <= 0.04) & (pos[:, 1] >= 0.2) & (pos[:, 1] <= 0.24))
+    np.testing.assert_array_equal(sed, expected)
+    mass = np.asarray(scene.particles.mass)[:m]
+    np.testing.assert_allclose(mass[sed], 2.65 * 1000 * 0.008**2, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(scene.particles.rest_density)[:m][sed], 2650.0, rtol=1e-6)
+    frac = scenes.sediment_mask(pos, config.loads("", ["sediment.random_fraction=0.3", "sediment.seed=4"]))
+    assert 0.2 < frac.mean() < 0.4
+
+
+@pytest.mark.parametrize("override, field", [
+    ("sediment.boxes=[[0.0, 0.3, 0.0, 0.1]]", "sediment.boxes[0]"),       # outside the column
+    ("sediment.boxes=[[0.05, 0.01, 0.0, 0.1]]", "sediment.boxes[0]"),      # x_min > x_max
+    ("sediment.boxes=[[0.0, 0.1, 0.0]]", "sediment.boxes[0]"),             # three numbers
+    ("sediment.boxes=[[0.0, 0.001, 0.0, 0.001]]", "sediment.boxes[0]"),    # no particle centre
+    ("sediment.boxes=0.5", "sediment.boxes"),
+    ("sediment.bottom_layer=0.5", "sediment.bottom_layer"),                # thicker than the water
+    ("sediment.bottom_layer=0.004", "sediment.bottom_layer"),              # thinner than dx
+    ("sediment.random_fraction=1.5", "sediment.random_fraction"),
+    ("sediment.colour=1", "sediment.colour"),
+])
+def test_bad_sediment_config_names_the_field(override, field):
+    with pytest.raises(config.ConfigError) as err:
+        config.loads("", [override])
+    assert field in str(err.value) and "\n" not in str(err.value)
+
+
+def test_mass_and_rest_density_follow_c_under_jit_grad_and_vmap():
+    scene = scenes.build(config.loads("", ["sediment.bottom_layer=0.016"]))
+    p, params = scene.particles, scene.params
+    sed = np.asarray(p.kind) == SEDIMENT
+
+    def sediment_mass(c):
+        q = phase_properties(p, params.replace(c=c), scene.static.fluid_mass,
+                             scene.static.fluid_rest_density)
+        return jnp.sum(jnp.where(sed, q.mass, 0.0)), q.rest_density
+
+    (total, rest), grad = jax.jit(jax.value_and_grad(sediment_mass, has_aux=True))(jnp.float32(2.65))
+    assert float(grad) == pytest.approx(sed.sum() * scene.static.fluid_mass, rel=1e-5)
+    np.testing.assert_allclose(np.asarray(rest)[sed], 2650.0, rtol=1e-6)
+    masses = jax.vmap(lambda c: sediment_mass(c)[0])(jnp.array([1.0, 2.0, 4.0]))
+    np.testing.assert_allclose(np.asarray(masses) / masses[0], [1.0, 2.0, 4.0], rtol=1e-5)
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_two_phase_stratified_tank_at_rest():
+    """T7: 0.5 m of sediment (c = 2.65) under 0.5 m of water, 2 s: pressure piecewise linear
+    with slopes rho_s g and rho_f g (L2 < 3 %), the interface flat within 0.5 dx."""
+    scene, final, traj = _run("stratified.toml", [], None)
+    assert traj.fault == 0, traj.fault_message
+    frames = {k: (np.stack(v) if k != "kind" else v) for k, v in traj.frames.items()}
+    rows = {r["quantity"]: r for r in validation.hydrostatic_report(
+        frames, traj.series, run_mod.phase_rest_density(scene), frames["kind"],
+        scene.static.n_moving, scene.geometry.dx, 9.81, scene.geometry.column_height)}
+    assert rows["pressure L2 rel. error"]["mean"] < validation.HYDRO_PRESSURE_L2_TARGET_TWO_PHASE
+    assert rows["interface spread / dx"]["mean"] < validation.HYDRO_INTERFACE_TARGET
+    assert rows["interior free-surface flags (max)"]["mean"] == 0
+    # the pressure slope is rho_s g in the sediment and rho_f g in the water (fit per layer)
+    m = scene.static.n_moving
+    y, p = frames["position"][0, :m, 1], frames["pressure"][-1, :m]
+    kind = np.asarray(frames["kind"])[:m]
+    for phase, rho in ((SEDIMENT, 2650.0), (0, 1000.0)):
+        inner = (kind == phase) & (np.abs(y - 0.5) > 2 * scene.geometry.dx) & (y < 0.9)
+        slope = -np.polyfit(y[inner], p[inner], 1)[0]
+        assert slope == pytest.approx(rho * 9.81, rel=0.03), phase
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_inverted_stratification_goes_unstable():
+    """Heavy over light (Rayleigh-Taylor): the sediment must sink through the water -- a
+    check that gravity and the per-particle density enter the right way round."""
+    scene, final, traj = _run("stratified.toml", ["sediment.bottom_layer=0.0",
+                                                  "sediment.boxes=[[0.0, 1.0, 0.5, 1.0]]"], 1.0)
+    s = traj.series
+    y0 = float(np.asarray(scene.particles.position)[np.asarray(scene.particles.kind) == SEDIMENT, 1].mean())
+    sank = y0 - np.nanmin(s["sediment_centroid_y"])
+    assert sank > 0.05, (sank, traj.fault_message)
+
+
+def _front_lag(t_end):
+    ref_scene, _, ref = _run("dam_break_sediment.toml", ["physics.c=1.0"], t_end)
+    _, _, heavy = _run("dam_break_sediment.toml", [], t_end)
+    assert ref.fault == 0 and heavy.fault == 0, (ref.fault_message, heavy.fault_message)
+    t = ref.series["time"]
+    late = t > 0.2
+    lag = t[late], (ref.series["sediment_front"][late]
+                    - np.interp(t[late], heavy.series["time"], heavy.series["sediment_front"]))
+    return lag
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_heavy_sediment_front_lags_water_to_0_6_s():
+    """c = 2.65 against c = 1 (the same particles as water): the sediment front is behind at
+    every time after 0.2 s (seed Figure 8). The 2 s version is in the slow tier."""
+    t, lag = _front_lag(0.6)
+    assert np.all(lag > 0), (t[lag <= 0], lag.min())
+
+
+@pytest.mark.slow
+def test_heavy_sediment_dam_break_stable_to_2_s_and_lags():
+    t, lag = _front_lag(2.0)
+    assert np.all(lag > 0), (t[lag <= 0], lag.min())

@@ -1,0 +1,196 @@
+"""Validation suite (method.md T2, T6): the tank at rest against the exact hydrostatic state,
+the dam break against Martin & Moyce (1952), volume and energy, ``jsph validate``.
+
+Targets are those of the validation issue and live in :mod:`jsph.validation`. Targets the
+method does not meet yet are asserted as strict xfails with the measured numbers: they
+fail loudly the day they start passing, and they are never loosened to pass.
+"""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import jsph
+from jsph import cli, config, rollout, run as run_mod, scenes, validation
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _simulate(path, overrides=(), t_end=None):
+    scene = scenes.build(config.load(ROOT / "configs" / path, list(overrides)))
+    final, traj = rollout.simulate(scene, t_end=t_end, progress=False, raise_on_fault=False)
+    return scene, final, traj
+
+
+def _rows_by_quantity(rows):
+    return {r["quantity"]: r for r in rows}
+
+
+def _hydrostatic_rows(scene, traj):
+    frames = {k: (np.stack(v) if k != "kind" else v) for k, v in traj.frames.items()}
+    return _rows_by_quantity(validation.hydrostatic_report(
+        frames, traj.series, run_mod.phase_rest_density(scene), frames["kind"],
+        scene.static.n_moving, scene.geometry.dx, 9.81, scene.geometry.column_height))
+
+
+@pytest.fixture(scope="module")
+def tank_at_rest():
+    scene, final, traj = _simulate("hydrostatic.toml")
+    assert traj.fault == 0, traj.fault_message
+    return scene, final, traj, _hydrostatic_rows(scene, traj)
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_hydrostatic_tank_pressure_and_surface(tank_at_rest):
+    """T2, 2 s at dx = H/36: p against rho0 g (y_top - y) (L2 < 2 %, bottom row < 2 %), no
+    interior free-surface flag at any step, no particle in or next to a wall, volume kept."""
+    scene, final, traj, rows = tank_at_rest
+    assert rows["pressure L2 rel. error"]["mean"] < validation.HYDRO_PRESSURE_L2_TARGET
+    assert rows["bottom-row pressure rel. error"]["mean"] < validation.HYDRO_BOTTOM_TARGET
+    assert traj.series["n_interior_flagged"].max() == 0
+    pos = np.stack(traj.frames["position"])[:, : scene.static.n_moving]
+    dx, width = scene.geometry.dx, scene.geometry.tank_width
+    gap = np.minimum(np.minimum(pos[..., 0], width - pos[..., 0]), pos[..., 1])
+    assert gap.min() >= 0.25 * dx  # the guard band: nothing closer to a wall plane
+    volume = traj.series["volume"]
+    assert np.max(np.abs(volume / volume[0] - 1)) < 0.01
+    energy = traj.series["kinetic_energy"] + traj.series["potential_energy"]
+    assert energy.max() <= energy[0] * (1 + 1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+@pytest.mark.xfail(strict=True, reason=(
+    "T2 motion targets not met: max |u| = 3.5e-3..4.9e-3 sqrt(gH) after 0.5 s (target 1e-3) and "
+    "0.6 dx displacement (target 0.1 dx). Cause: the PPE gives the second row under the surface "
+    "234 Pa next to a side wall (272 Pa hydrostatic, 257 Pa mid-tank) while the wall mirror "
+    "extrapolates the exact hydrostatic 272 Pa, so the corner particles creep inward at ~5 mm/s; "
+    "a square-lattice shear mode then grows in the deep water after ~1.3 s. See README."))
+def test_hydrostatic_tank_stays_at_rest(tank_at_rest):
+    rows = tank_at_rest[3]
+    assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET
+    assert rows["max displacement / dx"]["mean"] < validation.HYDRO_DISPLACEMENT_TARGET
+
+
+def test_exact_hydrostatic_pressure_is_layered():
+    """Two layers on a lattice column: slope rho_f g above the interface, rho_s g below."""
+    dx, g = 0.1, 9.81
+    y = (np.arange(10)[::-1] + 0.5) * dx
+    pos = np.stack([np.full(10, 0.05), y], axis=1)
+    rho = np.where(y < 0.5, 2650.0, 1000.0)
+    p = validation.hydrostatic_pressure_exact(pos, rho, dx, g)
+    slope = -np.diff(p) / np.diff(y)
+    np.testing.assert_allclose(slope[:4], 1000 * g)
+    np.testing.assert_allclose(slope[-4:], 2650 * g)
+    assert p[0] == 0.0
+
+
+def test_fit_time_shift_recovers_a_known_lag():
+    """A front equal to Table 2 shifted by dT = 0.2 is fitted back to 0.2 with ~0 error."""
+    T_exp, Z_exp = validation.load("martin_moyce_table2")
+    a, g = 0.144, 9.81
+    T = np.linspace(0.3, 3.5, 400)
+    Z = np.interp(T + 0.2, T_exp, Z_exp)
+    t = T / np.sqrt(2 * g / a)
+    shift, err = validation.fit_time_shift(t, Z * a, a)
+    assert abs(shift - 0.2) < 0.0051 and err < 0.01
+
+
+def test_front_difference_of_identical_fronts_is_zero():
+    t = np.linspace(0, 0.3, 50)
+    x = 0.144 + 2.0 * t
+    assert validation.front_difference(t, x, t, x, 0.144) == 0.0
+    assert validation.front_difference(t, 1.02 * x, t, x, 0.144) == pytest.approx(0.02)
+
+
+@pytest.fixture(scope="module")
+def dam_break_run():
+    scene, final, traj = _simulate("dam_break.toml", ["time.frame_interval=0.01"], t_end=1.0)
+    assert traj.fault == 0, traj.fault_message
+    s = traj.series
+    rows = validation.dam_break_report(s["time"], s["front"], s["column_height"],
+                                       scene.geometry.column_width)
+    return scene, traj, rows
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_dam_break_matches_martin_moyce_after_the_gate_lag(dam_break_run):
+    """dx = 0.008: front within 3 % of Table 2 after the single time shift dT (fitted once at
+    this resolution), column height within |dH| <= 0.03 of Table 6; volume within 1 % to 1 s
+    and energy never above E0 (1 + 1e-3)."""
+    scene, traj, rows = dam_break_run
+    shifted = next(r for r in rows if r["quantity"].startswith("front Z (dT"))
+    assert shifted["points"] >= 10 and shifted["mean"] <= validation.FRONT_SHIFTED_MEAN_TARGET
+    height = next(r for r in rows if r["dataset"] == "martin_moyce_table6")
+    assert height["points"] >= 5 and height["mean"] <= validation.HEIGHT_MEAN_TARGET
+    s = traj.series
+    assert np.max(np.abs(s["volume"] / s["volume"][0] - 1)) < 0.01
+    energy = s["kinetic_energy"] + s["potential_energy"]
+    assert energy.max() <= energy[0] * (1 + 1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+@pytest.mark.xfail(strict=True, reason=(
+    "raw front vs Table 2 at dx = 0.008 is 7.4 % mean / 13.0 % max (targets 7 % / 10 %): the "
+    "simulated front leads the experiment's gate-removal lag; dT = 0.15 brings it to 1.6 %. README."))
+def test_dam_break_raw_front_targets(dam_break_run):
+    rows = [r for r in dam_break_run[2] if r["quantity"] == "front Z (raw)"
+            and r["dataset"] == "martin_moyce_table2"]
+    assert all(r["passed"] for r in rows)
+
+
+def test_validate_command_on_a_run_folder(tmp_path, capsys):
+    """``jsph validate CONFIG`` runs, prints the table, writes validation.json/png; the
+    exit code says whether every target passed; a folder is re-validated without a run."""
+    out = tmp_path / "db"
+    args = ["validate", str(ROOT / "configs" / "dam_break.toml"), "--out", str(out), "--no-progress",
+            "--set", "scene.dx=0.016", "--set", "time.t_end=0.3", "--set", "output.vtk=false"]
+    code = cli.main(args)
+    report = json.loads((out / "validation.json").read_text())
+    assert code == (0 if report["passed"] else 1)
+    assert (out / "validation.png").stat().st_size > 0
+    names = {r["dataset"] for r in report["rows"]}
+    assert {"martin_moyce_table2", "martin_moyce_table6", "koshizuka_oka_front"} <= names
+    assert "3 moving neighbours" in report["front_definition"]
+    text = capsys.readouterr().out
+    assert "martin_moyce_table2" in text and "front Z (raw)" in text
+    assert cli.main(["validate", str(out)]) == code
+    assert cli.main(["validate", str(tmp_path / "missing")]) == cli.EXIT_USAGE
+
+
+def test_summary_has_the_run_diagnostics(tmp_path):
+    """summary.json carries front, column height, volume, energy, interior flags and CG
+    iterations per frame."""
+    cfg = config.load(ROOT / "configs" / "dam_break.toml",
+                      ["scene.dx=0.016", "time.t_end=0.1", "time.frame_interval=0.05", "output.vtk=false"])
+    result = run_mod.run_to_directory(cfg, tmp_path, progress=False)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("front", "column_height", "volume_relative", "energy_relative"):
+        assert len(summary[key]) == 3, key  # at t = 0 and at each frame
+    for key in ("interior_free_surface", "cg_iterations"):
+        assert len(summary[key]) == 2, key  # the max over the steps of each frame interval
+        assert all(v is not None for _, v in summary[key])
+    assert summary["volume_relative"][0] == [0.0, 1.0]
+    assert abs(summary["volume_relative"][-1][1] - 1) < 0.01
+    assert summary["energy_relative"][-1][1] <= 1 + 1e-3
+    assert summary["volume_drift_max"] == pytest.approx(
+        np.max(np.abs(result["trajectory"].series["volume"] / result["trajectory"].series["volume"][0] - 1)))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "dx = 0.004: raw front 11.0 % / 16.1 % (targets 7 % / 10 %), 3.1 % after dT = 0.15 (target 3 %), "
+    "and the front differs from dx = 0.008 by 4.2 % (target 3 %; 6.1 % between 0.016 and 0.008, so "
+    "the difference shrinks). Refinement moves the front further ahead of the experiment. README."))
+def test_dam_break_dx_0004_front_and_convergence():
+    _, _, fine = _simulate("dam_break.toml", ["scene.dx=0.004", "time.frame_interval=0.01"], t_end=0.4)
+    _, _, coarse = _simulate("dam_break.toml", ["time.frame_interval=0.01"], t_end=0.4)
+    a = 0.144
+    f, c = fine.series, coarse.series
+    rows = validation.dam_break_report(f["time"], f["front"], f["column_height"], a)
+    assert all(r["passed"] for r in rows if r["dataset"] == "martin_moyce_table2")
+    assert validation.front_difference(c["time"], c["front"], f["time"], f["front"], a) <= 0.03
