@@ -115,7 +115,8 @@ def validate_command(args) -> int:
         print(f"jsph: error: {err}", file=sys.stderr)
         return EXIT_USAGE
     print(run_mod.format_table(rows))
-    print(f"front: {run_mod.FRONT_DEFINITION}")
+    if any(r["quantity"].startswith("front") for r in rows):
+        print(f"front: {run_mod.FRONT_DEFINITION}")
     print(f"jsph: wrote {out}/validation.json and {out}/validation.png")
     return EXIT_OK if all(r["passed"] for r in rows) else EXIT_FAULT
 
