@@ -115,6 +115,11 @@ class Config:
         return dumps_toml(self.to_dict())
 
 
+#: the keys ``--set`` may change when a run is resumed (``jsph run --resume``): the end time
+#: and output-only options; the physics must stay that of the checkpoint.
+RESUME_KEYS = ("time.t_end",) + tuple(f"output.{f.name}" for f in dataclasses.fields(OutputConfig))
+
+
 def _fmt(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -139,6 +144,35 @@ def dumps_toml(data: dict) -> str:
     return "\n".join(lines)
 
 
+def field_type(f: dataclasses.Field) -> str:
+    """The value type of a config field: ``"float"``, ``"int"``, ``"str"``, ``"bool"`` or
+    ``"tuple"`` (``X | None`` fields are optional X)."""
+    return str(f.type).split(" |")[0].strip()
+
+
+def _finite_float(value) -> float | None:
+    """``float(value)`` for a finite int/float (not bool); None otherwise (also for ints
+    too large for a float)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        value = float(value)
+    except OverflowError:
+        return None
+    return value if math.isfinite(value) else None
+
+
+def _show(value, limit: int = 60) -> str:
+    """``repr(value)`` shortened to ``limit`` characters, for one-line messages."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _key(name: str) -> str:
+    """A key as typed in TOML: bare if it is a plain identifier, else quoted (one line)."""
+    return name if name.replace("_", "").isalnum() and name.isascii() else repr(name)
+
+
 def _type_name(tp) -> str:
     return {"float": "a number", "int": "an integer", "str": "a string", "bool": "true/false",
             "tuple": "a list of numbers"}.get(tp, tp)
@@ -147,36 +181,36 @@ def _type_name(tp) -> str:
 def _check_value(section: str, f: dataclasses.Field, value: Any):
     name = f"{section}.{f.name}"
     meta = f.metadata
-    base = str(f.type).split(" |")[0].strip()
+    base = field_type(f)
     if value is None:
         if meta.get("optional"):
             return None
         raise ConfigError(f"{name}: a value is required")
     if base == "bool":
         if not isinstance(value, bool):
-            raise ConfigError(f"{name} = {value!r}: must be true or false")
+            raise ConfigError(f"{name} = {_show(value)}: must be true or false")
         return value
     if base == "str":
         if not isinstance(value, str):
-            raise ConfigError(f"{name} = {value!r}: must be a string, one of {meta['choices']}")
+            raise ConfigError(f"{name} = {_show(value)}: must be a string, one of {meta['choices']}")
         if meta.get("choices") and value not in meta["choices"]:
-            raise ConfigError(f"{name} = {value!r}: allowed values are {', '.join(meta['choices'])}")
+            raise ConfigError(f"{name} = {_show(value)}: allowed values are {', '.join(meta['choices'])}")
         return value
     if base == "tuple":
-        if not isinstance(value, (list, tuple)) or not all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                and x >= 0 for x in value):
-            raise ConfigError(f"{name} = {value!r}: must be a list of non-negative numbers")
-        return tuple(float(x) for x in value)
+        numbers = [_finite_float(x) for x in value] if isinstance(value, (list, tuple)) else [None]
+        if any(x is None or x < 0 for x in numbers):
+            raise ConfigError(f"{name} = {_show(value)}: must be a list of non-negative numbers")
+        return tuple(numbers)
     if base == "int":
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name} = {value!r}: must be {_type_name('int')}")
+            raise ConfigError(f"{name} = {_show(value)}: must be {_type_name('int')}")
     elif base == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{name} = {value!r}: must be {_type_name('float')}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"{name} = {value!r}: must be a finite number")
+            raise ConfigError(f"{name} = {_show(value)}: must be {_type_name('float')}")
+        number = _finite_float(value)
+        if number is None:
+            raise ConfigError(f"{name} = {_show(value)}: must be a finite number")
+        value = number
     lo, hi = meta.get("lo"), meta.get("hi")
     bad = ((lo is not None and (value <= lo if meta.get("lo_open") else value < lo))
            or (hi is not None and (value >= hi if meta.get("hi_open") else value > hi)))
@@ -185,7 +219,7 @@ def _check_value(section: str, f: dataclasses.Field, value: Any):
         right = "inf" if hi is None else repr(hi)
         brackets = ("(" if meta.get("lo_open") or lo is None else "[",
                     ")" if meta.get("hi_open") or hi is None else "]")
-        raise ConfigError(f"{name} = {value!r}: must be in {brackets[0]}{left}, {right}{brackets[1]}")
+        raise ConfigError(f"{name} = {_show(value)}: must be in {brackets[0]}{left}, {right}{brackets[1]}")
     return value
 
 
@@ -197,16 +231,16 @@ def from_dict(data: dict) -> Config:
     built = {}
     for key in data:
         if key not in sections:
-            raise ConfigError(f"{key}: unknown section; allowed: {', '.join(sections)}")
+            raise ConfigError(f"{_key(key)}: unknown section; allowed: {', '.join(sections)}")
     for sec_name, sec_field in sections.items():
         cls = sec_field.default_factory
         values = data.get(sec_name, {})
         if not isinstance(values, dict):
-            raise ConfigError(f"{sec_name}: must be a table, got {values!r}")
+            raise ConfigError(f"{sec_name}: must be a table, got {_show(values)}")
         allowed = {f.name: f for f in dataclasses.fields(cls)}
         for key in values:
             if key not in allowed:
-                raise ConfigError(f"{sec_name}.{key}: unknown key; allowed: {', '.join(allowed)}")
+                raise ConfigError(f"{sec_name}.{_key(key)}: unknown key; allowed: {', '.join(allowed)}")
         kwargs = {}
         for name, f in allowed.items():
             if name in values:
@@ -225,7 +259,7 @@ def _check_consistency(config: Config):
     if s.column_height > s.wall_height:
         raise ConfigError(f"scene.column_height = {s.column_height!r}: must not exceed "
                           f"scene.wall_height = {s.wall_height!r}")
-    for name in ("column_width", "column_height", "tank_width"):
+    for name in ("column_width", "column_height", "tank_width", "wall_height"):
         cells = getattr(s, name) / s.dx
         if cells < 2:
             raise ConfigError(f"scene.{name} = {getattr(s, name)!r}: must be at least 2 dx "
@@ -255,13 +289,14 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     if raw == "":
         raise ConfigError(f"--set {text!r}: missing value")
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+        parsed = tomllib.loads(f"v = {raw}")
+    except ValueError:  # TOMLDecodeError, or an integer over Python's digit limit
         if raw.replace("_", "").isalnum():
-            value = raw
-        else:
-            raise ConfigError(f"--set {text!r}: the value is not valid TOML") from None
-    return parts[0], parts[1], value
+            return parts[0], parts[1], raw
+        raise ConfigError(f"--set {text!r}: the value is not valid TOML") from None
+    if list(parsed) != ["v"]:
+        raise ConfigError(f"--set {text!r}: the value must be a single TOML value")
+    return parts[0], parts[1], parsed["v"]
 
 
 def apply_overrides(data: dict, overrides) -> dict:
@@ -270,28 +305,45 @@ def apply_overrides(data: dict, overrides) -> dict:
         section, key, value = parse_override(text)
         target = data.setdefault(section, {})
         if not isinstance(target, dict):
-            raise ConfigError(f"{section}: must be a table")
+            raise ConfigError(f"{_key(section)}: must be a table")
         target[key] = value
     return data
+
+
+def check_resume_overrides(overrides):
+    """Raise :class:`ConfigError` for an override a resumed run cannot take (see RESUME_KEYS)."""
+    for text in overrides or ():
+        section, key, _ = parse_override(text)
+        if f"{section}.{key}" not in RESUME_KEYS:
+            raise ConfigError(f"--set {text!r}: {_key(section)}.{_key(key)} cannot change on --resume "
+                              f"(the run must continue with the physics of its checkpoint); "
+                              f"allowed: {', '.join(RESUME_KEYS)}")
+
+
+def _parse_toml(text: str, where: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except ValueError as err:  # TOMLDecodeError, or an integer over Python's digit limit
+        raise ConfigError(f"{where}: malformed TOML ({err})") from None
 
 
 def load(path, overrides=()) -> Config:
     """Read and validate a TOML config file, applying ``--set`` overrides."""
     path = Path(path)
+    where = f"config file {str(path)!r}"
+    if path.is_dir():
+        raise ConfigError(f"{where}: is a directory, not a TOML file")
     if not path.is_file():
-        raise ConfigError(f"config file {str(path)!r}: not found")
+        raise ConfigError(f"{where}: not found")
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"config file {str(path)!r}: malformed TOML ({err})") from None
+        text = path.read_text()
     except UnicodeDecodeError:
-        raise ConfigError(f"config file {str(path)!r}: not UTF-8 text") from None
-    return from_dict(apply_overrides(data, overrides))
+        raise ConfigError(f"{where}: not UTF-8 text") from None
+    except OSError as err:
+        raise ConfigError(f"{where}: cannot be read ({err.strerror})") from None
+    return from_dict(apply_overrides(_parse_toml(text, where), overrides))
 
 
 def loads(text: str, overrides=()) -> Config:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"config: malformed TOML ({err})") from None
-    return from_dict(apply_overrides(data, overrides))
+    """Validate TOML text, applying ``--set`` overrides (see :func:`load`)."""
+    return from_dict(apply_overrides(_parse_toml(text, "config"), overrides))
