@@ -33,9 +33,13 @@ FAULT_DOMAIN = 2          # a particle left the binning grid / tank domain
 FAULT_NONFINITE = 4       # NaN or Inf in the state
 FAULT_CG = 8              # PPE solve hit the iteration cap
 FAULT_SKIN = 16           # a particle moved more than half the skin in one step
+FAULT_DT = 32             # the time step collapsed (the run would crawl or hang)
+DT_COLLAPSE = 1e-6        # ... below this fraction of dt_max (not clipped to a frame time)
 FAULT_NAMES = {FAULT_OVERFLOW: "neighbour-list overflow", FAULT_DOMAIN: "particle left the domain",
                FAULT_NONFINITE: "NaN/Inf in the state", FAULT_CG: "CG did not converge",
-               FAULT_SKIN: "particle moved more than half the neighbour skin in one step"}
+               FAULT_SKIN: "particle moved more than half the neighbour skin in one step",
+               FAULT_DT: f"time step collapsed (below {DT_COLLAPSE:g} dt_max, or too small to advance "
+                         "the time)"}
 
 
 class SimulationError(RuntimeError):
@@ -48,6 +52,12 @@ class SimulationError(RuntimeError):
 
 def describe_fault(fault: int) -> str:
     return ", ".join(name for bit, name in FAULT_NAMES.items() if fault & bit) or "none"
+
+
+def time_tolerance(dtype, t_end: float) -> float:
+    """Round-off tolerance of the frame times of a run to ``t_end``, s: a state within it
+    of a frame time is at that frame."""
+    return 8 * float(jnp.finfo(dtype).eps) * max(1.0, t_end)
 
 
 def make_advance(static: Static):
@@ -82,13 +92,15 @@ def make_advance(static: Static):
             min_pressure=info.min_pressure, max_neighbors=jnp.max(nbrs.count))
         finite = (jnp.all(jnp.isfinite(new.position)) & jnp.all(jnp.isfinite(new.velocity))
                   & jnp.all(jnp.isfinite(new.pressure)))
+        collapsed = (info.dt < DT_COLLAPSE * params.dt_max) & (info.dt < t_stop - particles.time)
         pos = new.position[:m]
         inside = jnp.all((pos > jnp.asarray(static.domain_lo)) & (pos < jnp.asarray(static.domain_hi)))
         fault = (jnp.where(nbrs.overflow, FAULT_OVERFLOW, 0)
                  | jnp.where(nbrs.out_of_domain | ~inside, FAULT_DOMAIN, 0)
                  | jnp.where(finite, 0, FAULT_NONFINITE)
                  | jnp.where(info.cg_iterations >= static.cg_maxiter, FAULT_CG, 0)
-                 | jnp.where(info.max_displacement > 0.5 * static.skin, FAULT_SKIN, 0))
+                 | jnp.where(info.max_displacement > 0.5 * static.skin, FAULT_SKIN, 0)
+                 | jnp.where(collapsed | (new.time <= particles.time), FAULT_DT, 0))
         return new, record, fault.astype(jnp.int32)
 
     return advance
@@ -152,10 +164,14 @@ class Trajectory:
         ``pressure [F,N]``, ``density [F,N]``, ``kind [N]``.
       series: per-step diagnostics, dict of arrays [steps] (see :func:`make_advance`).
       final: the last good :class:`Particles`.
-      compile_time_s, wall_time_s: compile and stepping wall time.
+      compile_time_s, wall_time_s: compile and stepping wall time, s (summed over the
+        parts of a resumed run).
       reallocations: list of (time, capacity, cell_capacity) neighbour re-allocations.
       fault: 0 if the run completed, else the fault word; ``fault_message``.
       static: the Static the run ended with (after re-allocations).
+      completed: the run reached ``t_end``.
+      stopped_by: why an incomplete run stopped: ``"fault"``, the ``should_stop`` reason
+        (e.g. ``"SIGINT"``) or ``"KeyboardInterrupt"``; None when completed.
     """
     frames: dict
     series: dict
@@ -167,10 +183,14 @@ class Trajectory:
     fault_message: str = ""
     static: Static | None = None
     completed: bool = False
+    stopped_by: str | None = None
 
     @property
     def steps(self) -> int:
         return int(len(self.series.get("time", [])))
+
+
+FRAME_KEYS = ("t", "position", "velocity", "pressure", "density")
 
 
 def _frame(p: Particles) -> dict:
@@ -183,11 +203,41 @@ def _grow(static: Static) -> Static:
                           cell_capacity=int(math.ceil(static.cell_capacity * 1.5)))
 
 
+def check_start(particles: Particles, static: Static):
+    """Raise ``ValueError`` if a start state has NaN/Inf or a moving particle outside the
+    binning grid: a run from it could not keep a good last frame."""
+    for name in ("position", "velocity", "pressure"):
+        values = np.asarray(getattr(particles, name)).reshape(particles.n, -1)
+        bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+        if bad.size:
+            raise ValueError(f"start state: {name} of particle {bad[0]} is not finite "
+                             f"({bad.size} particles)")
+    pos = np.asarray(particles.position)[:static.n_moving]
+    bad = np.flatnonzero(~((pos > static.domain_lo) & (pos < static.domain_hi)).all(axis=1))
+    if bad.size:
+        raise ValueError(f"start state: particle {bad[0]} at {pos[bad[0]].tolist()} m is outside "
+                         f"the domain {static.domain_lo} - {static.domain_hi} m")
+
+
+def _start(p: Particles, static: Static, history: Trajectory | None) -> Trajectory:
+    """The trajectory a run appends to: a new one, or a copy of ``history`` (resume)."""
+    if history is None:
+        frames = {k: [] for k in FRAME_KEYS}
+        frames["kind"] = np.asarray(p.kind)
+        return Trajectory(frames=frames, series={}, final=p, static=static)
+    frames = {k: list(history.frames[k]) for k in FRAME_KEYS}
+    frames["kind"] = history.frames["kind"]
+    return dataclasses.replace(history, frames=frames, series=dict(history.series), final=p,
+                               reallocations=list(history.reallocations), fault=0,
+                               fault_message="", completed=False, stopped_by=None)
+
+
 def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
              frame_interval: float | None = None, progress: bool = True,
              on_frame: Callable | None = None, raise_on_fault: bool = True,
              buffer_steps: int = 256, max_capacity: int = 512,
-             particles: Particles | None = None, should_stop: Callable | None = None):
+             particles: Particles | None = None, history: Trajectory | None = None,
+             should_stop: Callable | None = None):
     """Run a scene to ``t_end`` and return ``(final_particles, trajectory)``.
 
     Args:
@@ -195,38 +245,45 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
       params: parameters (default ``scene.params``).
       t_end, frame_interval: s (defaults from the scene's config).
       on_frame: called as ``on_frame(index, frame_dict, trajectory)`` for every frame
-        as soon as it exists (frame 0 is the initial state).
+        as soon as it exists (frame 0 is the initial state); ``trajectory.final`` and
+        ``trajectory.series`` are then the state and the per-step series up to that frame.
       raise_on_fault: raise :class:`SimulationError` on a fault (else return with
         ``trajectory.fault`` set).
-      particles: start state (default the scene's; used by resume).
-      should_stop: polled between chunks; True ends the run early (interruption).
+      particles: start state (default the scene's, or ``history.final``); checked by
+        :func:`check_start`.
+      history: a :class:`Trajectory` to continue (resume): its frames, series,
+        re-allocations, times and neighbour allocation (``history.static``) are kept and
+        extended, so the result equals a run that was never stopped.
+      should_stop: polled between chunks; a true value ends the run early (interruption)
+        and is recorded as ``trajectory.stopped_by`` (a string such as ``"SIGINT"`` as is).
     """
     cfg = scene.config
     params = scene.params if params is None else params
     t_end = cfg.time.t_end if t_end is None else float(t_end)
     frame_interval = cfg.time.frame_interval if frame_interval is None else float(frame_interval)
-    static = scene.static
-    p = scene.particles if particles is None else particles
+    static = scene.static if history is None else history.static
+    p = particles if particles is not None else (
+        scene.particles if history is None else history.final)
+    check_start(p, static)
     p = phase_properties(p, params, static.fluid_mass, static.fluid_rest_density)
+    traj = _start(p, static, history)
+    series_chunks = [traj.series] if traj.series else []
+    eps = time_tolerance(p.position.dtype, t_end)
     t0 = float(p.time)
     n_frames = int(math.floor((t_end + 1e-9) / frame_interval + 1e-9))
-    targets = [k * frame_interval for k in range(n_frames + 1) if k * frame_interval > t0 + 1e-12]
-    if not targets or targets[-1] < t_end - 1e-9:
+    targets = [k * frame_interval for k in range(n_frames + 1) if k * frame_interval > t0 + eps]
+    if (not targets or targets[-1] < t_end - 1e-9) and t_end > t0 + eps:
         targets.append(t_end)
 
-    traj = Trajectory(frames={k: [] for k in ("t", "position", "velocity", "pressure", "density")},
-                      series={}, final=p, static=static)
-    traj.frames["kind"] = np.asarray(p.kind)
-    series_chunks = []
-
     def add_frame(particles):
+        traj.final, traj.series = particles, _collect(series_chunks)
         f = _frame(particles)
         for k, v in f.items():
             traj.frames[k].append(v)
         if on_frame is not None:
             on_frame(len(traj.frames["t"]) - 1, f, traj)
 
-    if particles is None:
+    if particles is None and history is None:
         add_frame(p)
 
     def compile_chunk(st):
@@ -240,14 +297,15 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=round(t_end - t0, 6), unit="s sim", desc=scene.name,
+        bar = tqdm(total=round(max(t_end - t0, 0.0), 6), unit="s sim", desc=scene.name,
                    bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
     wall_start = _time.perf_counter()
     try:
-        eps = 8 * float(jnp.finfo(p.position.dtype).eps) * max(1.0, t_end)
         for target in targets:
             while float(p.time) < target - eps:
-                if should_stop is not None and should_stop():
+                reason = should_stop() if should_stop is not None else None
+                if reason:
+                    traj.stopped_by = reason if isinstance(reason, str) else "should_stop"
                     return _finish(traj, p, series_chunks, wall_start, bar, completed=False)
                 new, buf, count, fault = chunk(p, params, jnp.asarray(target, p.time.dtype))
                 fault = int(fault)
@@ -277,6 +335,7 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
                                  raise_on_fault)
             add_frame(p)
     except KeyboardInterrupt:
+        traj.stopped_by = "KeyboardInterrupt"
         _finish(traj, p, series_chunks, wall_start, bar, completed=False)
         raise
     return _finish(traj, p, series_chunks, wall_start, bar, completed=True)
@@ -290,7 +349,7 @@ def _collect(series_chunks):
 
 
 def _finish(traj, p, series_chunks, wall_start, bar, *, completed):
-    traj.wall_time_s = _time.perf_counter() - wall_start
+    traj.wall_time_s += _time.perf_counter() - wall_start
     traj.series = _collect(series_chunks)
     traj.final = p
     traj.completed = completed
@@ -301,7 +360,7 @@ def _finish(traj, p, series_chunks, wall_start, bar, *, completed):
 
 def _fail(traj, p, series_chunks, wall_start, bar, fault, msg, raise_on_fault):
     _finish(traj, p, series_chunks, wall_start, bar, completed=False)
-    traj.fault, traj.fault_message = fault, msg
+    traj.fault, traj.fault_message, traj.stopped_by = fault, msg, "fault"
     if raise_on_fault:
         raise SimulationError(msg, fault=fault, time=float(p.time), step=int(p.step),
                               trajectory=traj)
