@@ -1,32 +1,49 @@
-"""Command line: ``jsph run CONFIG [--out DIR] [--set KEY=VALUE ...] [--force]``.
+"""Command line: ``jsph run CONFIG [--out DIR] [--set KEY=VALUE ...] [--force]`` and
+``jsph run --resume DIR [--set time.t_end=T ...]``.
 
-Errors in the input are one line on stderr naming the field, the value and what is
-allowed, with exit code 2 and nothing written. A run that stops on a numerical fault
-keeps every frame and writes ``summary.json`` with ``stable: false`` (exit code 1).
-Ctrl-C / SIGTERM stop between chunks and write a summary marked ``completed: false``.
+Errors in the input are one line on stderr, ``jsph: error: ...``, naming the field, the
+value and what is allowed, with exit code 2 and nothing written. A run that stops on a
+numerical fault keeps every frame and writes ``summary.json`` with ``stable: false``
+(exit code 1). Ctrl-C / SIGTERM stop between chunks and write a summary marked
+``completed: false`` with ``stopped_by`` and a checkpoint (exit code 130), which
+``--resume`` continues; a second Ctrl-C stops at once, keeping the last periodic
+checkpoint.
 """
 from __future__ import annotations
 
 import argparse
 import signal
 import sys
-import time
 from pathlib import Path
-
-import numpy as np
 
 EXIT_OK, EXIT_FAULT, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+class UsageError(Exception):
+    """Bad command-line arguments: one ``jsph: error:`` line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one ``jsph: error:`` line (no usage block)."""
+
+    def error(self, message):
+        raise UsageError(message)
+
+
 def _parser():
-    p = argparse.ArgumentParser(prog="jsph", description="Differentiable incompressible SPH (MPM-I-SPH)")
+    p = _Parser(prog="jsph", description="Differentiable incompressible SPH (MPM-I-SPH)")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scene and write frames, summary and plots")
-    run.add_argument("config", help="scene TOML file (see configs/)")
+    run.add_argument("config", nargs="?", default=None,
+                     help="scene TOML file (see configs/); not with --resume")
     run.add_argument("--out", default=None, help="output folder (default runs/<config name>)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a config value, e.g. --set physics.beta=0.9 (TOML syntax)")
-    run.add_argument("--force", action="store_true", help="overwrite an existing output folder")
+    run.add_argument("--force", action="store_true",
+                     help="replace the run in an existing output folder")
+    run.add_argument("--resume", default=None, metavar="DIR",
+                     help="continue the run in DIR from its checkpoint (--set may change only "
+                          "time.t_end and output.*)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -45,52 +62,87 @@ class _Stop:
         self.signal = signal.Signals(signum).name
 
 
-def run_command(args) -> int:
-    from . import config as config_mod
-    try:
-        cfg = config_mod.load(args.config, args.set)
-    except config_mod.ConfigError as err:
-        print(f"jsph: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
-    from . import io
+def _fresh(args):
+    """``(config, folder, None)`` of a new run: the input validated, the folder made."""
+    from . import config as config_mod, io
+    if args.config is None:
+        raise UsageError("the CONFIG file is missing (or continue a run with --resume DIR)")
+    cfg = config_mod.load(args.config, args.set)
     out = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
+    return cfg, io.prepare_run_dir(out, force=args.force), None
+
+
+def _resumed(args):
+    """``(config, folder, saved state)`` of a run to continue (nothing written)."""
+    if args.config is not None:
+        raise UsageError("--resume DIR runs DIR/config.toml; give no CONFIG")
+    if args.out is not None:
+        raise UsageError("--resume DIR writes into DIR; give no --out")
+    if args.force:
+        raise UsageError("--force and --resume exclude each other: --force replaces a run, "
+                         "--resume continues it")
+    from . import run as run_mod
+    cfg, saved = run_mod.prepare_resume(args.resume, args.set)
+    return cfg, Path(args.resume), saved
+
+
+def _error(err) -> int:
+    """Report bad input as one line; exit code 2."""
+    text = str(err).replace("\r", "\\r").replace("\n", "\\n")
+    print(f"jsph: error: {text}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def run_command(args) -> int:
+    from . import checkpoint, config as config_mod, io, run as run_mod
+    bad_input = (UsageError, config_mod.ConfigError, checkpoint.ResumeError, io.OutputExistsError,
+                 OSError)
     try:
-        out = io.prepare_run_dir(out, force=args.force)
-    except (io.OutputExistsError, OSError) as err:
-        print(f"jsph: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
+        cfg, out, saved = _resumed(args) if args.resume is not None else _fresh(args)
+    except bad_input as err:
+        return _error(err)
+    if saved is not None and run_mod.is_complete(cfg, saved):
+        print(f"jsph: {out}/ is complete to t = {saved.time:.3f} s; nothing to do "
+              "(--set time.t_end=... continues it)")
+        return EXIT_OK
     if cfg.solver.dtype == "float64":
         import jax
         jax.config.update("jax_enable_x64", True)
-    from . import run as run_mod
 
     stop = _Stop()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         result = run_mod.run_to_directory(cfg, out, progress=not args.no_progress,
-                                          should_stop=lambda: stop.requested,
-                                          config_text=cfg.to_toml())
+                                          should_stop=lambda: stop.signal,
+                                          config_text=cfg.to_toml(), resume=saved)
+    except checkpoint.ResumeError as err:  # checkpoint and config disagree; nothing written
+        return _error(err)
+    except KeyboardInterrupt:
+        print(f"jsph: stopped at once by a second interrupt; {out}/ keeps the frames and "
+              f"checkpoint of the last periodic write (jsph run --resume {out})", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
     summary = result["summary"]
     print(f"jsph: wrote {out}/ ({summary['steps']} steps, t = {summary['t_end']:.3f} s, "
           f"wall {summary['wall_time_s']:.1f} s, compile {summary['compile_time_s']:.1f} s)")
-    if not summary["completed"] and summary["fault"] is None:
-        print(f"jsph: interrupted by {stop.signal or 'user'}; frames so far kept in {out}/",
-              file=sys.stderr)
-        return EXIT_INTERRUPTED
     if summary["fault"] is not None:
         print(f"jsph: {summary['fault']}", file=sys.stderr)
         return EXIT_FAULT
+    if not summary["completed"]:
+        print(f"jsph: interrupted by {summary['stopped_by']} at t = {summary['t_end']:.3f} s; "
+              f"continue with: jsph run --resume {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return EXIT_OK
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
-    if args.command == "run":
-        return run_command(args)
-    return EXIT_USAGE
+    try:
+        args = _parser().parse_args(argv)
+    except UsageError as err:
+        return _error(err)
+    return run_command(args)
 
 
 if __name__ == "__main__":

@@ -15,11 +15,18 @@ from pathlib import Path
 import numpy as np
 
 
+#: the files a run writes into its folder (besides ``vtk/frame_XXXX.vtk``)
+RUN_FILES = ("config.toml", "summary.json", "frames.npz", "series.npz", "checkpoint.npz",
+             "snapshots.png", "front.png", "height.png", "diagnostics.png")
+
+
 class OutputExistsError(FileExistsError):
-    pass
+    """The output folder holds something and ``--force`` was not given."""
 
 
 def atomic_write_bytes(path, data: bytes):
+    """Write ``data`` to a temporary file next to ``path`` and rename it into place: ``path``
+    is the old file or the new one, never a part; no temporary file is left on failure."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -57,30 +64,40 @@ def write_json(path, data: dict):
     atomic_write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")
 
 
-def write_frames(path, frames: dict):
-    """``frames.npz``: ``t [F]``, ``position [F,N,2]``, ``velocity [F,N,2]``, ``pressure [F,N]``,
-    ``density [F,N]``, ``kind [N]``."""
+def write_npz(path, arrays: dict):
+    """``np.savez`` of ``arrays``, written atomically."""
     import io as _io
-    arrays = {k: np.asarray(v) if k == "kind" else np.stack(v) if len(v) else np.zeros((0,))
-              for k, v in frames.items()}
     buf = _io.BytesIO()
     np.savez(buf, **arrays)
     atomic_write_bytes(path, buf.getvalue())
 
 
-def read_frames(path) -> dict:
+def write_frames(path, frames: dict):
+    """``frames.npz``: ``t [F]``, ``position [F,N,2]``, ``velocity [F,N,2]``, ``pressure [F,N]``,
+    ``density [F,N]``, ``kind [N]``."""
+    write_npz(path, {k: np.asarray(v) if k == "kind" else np.stack(v) if len(v) else np.zeros((0,))
+                     for k, v in frames.items()})
+
+
+def read_npz(path) -> dict:
+    """Every array of an ``.npz`` file (``frames.npz``, ``series.npz``, ``checkpoint.npz``)."""
     with np.load(path) as data:
         return {k: data[k] for k in data.files}
 
 
-def prepare_run_dir(path, *, force: bool = False, resume: bool = False) -> Path:
-    """Create the output folder; an existing non-empty one needs ``force`` (or ``resume``)."""
+def prepare_run_dir(path, *, force: bool = False) -> Path:
+    """Create the output folder. An existing non-empty one needs ``force``, which removes the
+    files of a previous run there (:data:`RUN_FILES` and ``vtk/frame_*.vtk``, nothing else),
+    so that none of them (a checkpoint above all) can pass for the new run's."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputExistsError(f"--out {str(path)!r}: exists and is not a directory")
-    if path.exists() and any(path.iterdir()) and not (force or resume):
-        raise OutputExistsError(f"--out {str(path)!r}: folder exists and is not empty; "
-                                "use --force to overwrite or --resume to continue")
+    if path.exists() and any(path.iterdir()):
+        if not force:
+            raise OutputExistsError(f"--out {str(path)!r}: folder exists and is not empty; "
+                                    "use --force to overwrite or --resume to continue")
+        for old in [path / name for name in RUN_FILES] + sorted(path.glob("vtk/frame_*.vtk")):
+            old.unlink(missing_ok=True)
     path.mkdir(parents=True, exist_ok=True)
     return path
 

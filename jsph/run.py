@@ -6,6 +6,7 @@
 * ``frames.npz`` -- ``t [F]``, ``position [F,N,2]``, ``velocity [F,N,2]``, ``pressure [F,N]``,
   ``density [F,N]``, ``kind [N]``; rewritten as frames arrive;
 * ``series.npz`` -- every per-step diagnostic (time, dt, CG iterations, front, ...);
+* ``checkpoint.npz`` -- the state to continue from (:mod:`jsph.checkpoint`, ``--resume``);
 * ``summary.json`` -- counts, timings, CG statistics, stability, front and column height;
 * ``snapshots.png``, ``front.png``, ``height.png``, ``diagnostics.png``;
 * ``vtk/frame_XXXX.vtk`` -- ParaView-readable particle frames.
@@ -17,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io, plotting, rollout, scenes, validation
+from . import checkpoint, io, plotting, rollout, scenes, validation
+from . import config as config_mod
 from .config import Config
 from .state import WALL
 
@@ -81,36 +83,103 @@ def summarise(scene, traj, *, t_requested) -> dict:
     return summary
 
 
-def run_to_directory(config: Config, out, *, progress=True, should_stop=None,
-                     config_text: str | None = None) -> dict:
-    """Build the scene, run it, and write every output file into ``out``."""
-    out = Path(out)
-    io.atomic_write_text(out / "config.toml", config_text or config.to_toml())
-    scene = scenes.build(config)
-    vtk_dir = out / "vtk"
-    if config.output.vtk:
-        vtk_dir.mkdir(exist_ok=True)
-    last_write = [0.0]
+class _FrameWriter:
+    """The files written while a run goes: a VTK file per frame; ``frames.npz`` and then
+    ``checkpoint.npz`` (which counts the frames) together, at most every
+    ``FRAME_WRITE_INTERVAL_S`` and by :meth:`finish`."""
 
-    def on_frame(index, frame, traj):
-        if config.output.vtk:
-            kind = traj.frames["kind"]
-            io.write_vtk(vtk_dir / f"frame_{index:04d}.vtk", frame["position"],
+    def __init__(self, out: Path, config: Config, *, resumed_at, start: dict | None):
+        self.out, self.vtk, self.resumed_at = out, config.output.vtk, resumed_at
+        self.last_frame = start  # checkpoint arrays of the last frame (the last good state)
+        self.last_write = -float("inf")
+        if self.vtk:
+            (out / "vtk").mkdir(exist_ok=True)
+
+    def on_frame(self, index, frame, traj):
+        if self.vtk:
+            io.write_vtk(self.out / "vtk" / f"frame_{index:04d}.vtk", frame["position"],
                          dict(velocity=frame["velocity"], pressure=frame["pressure"],
-                              density=frame["density"], kind=kind.astype(np.int32)))
+                              density=frame["density"], kind=traj.frames["kind"].astype(np.int32)))
+        self.last_frame = checkpoint.arrays(traj, n_frames=index + 1, resumed_at=self.resumed_at)
         now = time.perf_counter()
-        if now - last_write[0] > FRAME_WRITE_INTERVAL_S:
-            io.write_frames(out / "frames.npz", traj.frames)
-            last_write[0] = now
+        if now - self.last_write > FRAME_WRITE_INTERVAL_S:
+            self._write(traj.frames, self.last_frame)
+            self.last_write = now
 
-    _, traj = rollout.simulate(scene, progress=progress, on_frame=on_frame,
-                               raise_on_fault=False, should_stop=should_stop)
-    io.write_frames(out / "frames.npz", traj.frames)
-    if traj.series:
-        np.savez(out / "series.npz", **traj.series)
+    def _write(self, frames, state):
+        io.write_frames(self.out / "frames.npz", frames)
+        io.write_npz(self.out / "checkpoint.npz", state)
+
+    def finish(self, traj):
+        """Final ``frames.npz``, ``checkpoint.npz`` and ``series.npz``. The checkpoint is
+        ``traj.final`` (the end, or where an interruption stopped), but after a fault the last
+        good frame: the state past it is the one that failed."""
+        if traj.fault:
+            state = dict(self.last_frame, fault=traj.fault, fault_message=traj.fault_message)
+        else:
+            state = checkpoint.arrays(traj, n_frames=len(traj.frames["t"]),
+                                      resumed_at=self.resumed_at)
+        self._write(traj.frames, state)
+        if traj.series:
+            io.write_npz(self.out / "series.npz", traj.series)
+
+
+def prepare_resume(out, overrides=()) -> tuple[Config, checkpoint.Saved]:
+    """The configuration and saved state to continue the run in ``out`` with ``--set``
+    ``overrides`` (only :data:`jsph.config.RESUME_KEYS`). Raises ``ConfigError`` or
+    :class:`jsph.checkpoint.ResumeError` (one line) and writes nothing."""
+    out = Path(out)
+    config_mod.check_resume_overrides(overrides)
+    saved = checkpoint.load(out)
+    config = config_mod.load(out / "config.toml", overrides)
+    if saved.fault:
+        raise checkpoint.ResumeError(
+            f"--resume {str(out)!r}: the run stopped on a fault ({saved.fault_message}); the same "
+            f"physics would repeat it (its last good frame, t = {saved.time:.4f} s, is in "
+            "checkpoint.npz)")
+    if config.time.t_end < saved.time - _tolerance(config, saved):
+        raise checkpoint.ResumeError(
+            f"time.t_end = {config.time.t_end!r}: the run in {str(out)!r} is already at "
+            f"t = {saved.time:.4f} s; --resume only extends a run")
+    return config, saved
+
+
+def _tolerance(config: Config, saved: checkpoint.Saved) -> float:
+    return rollout.time_tolerance(saved.arrays["particles.time"].dtype, config.time.t_end)
+
+
+def is_complete(config: Config, saved: checkpoint.Saved) -> bool:
+    """The saved state has reached ``time.t_end`` (nothing left to resume)."""
+    return saved.time >= config.time.t_end - _tolerance(config, saved)
+
+
+def run_to_directory(config: Config, out, *, progress=True, should_stop=None,
+                     config_text: str | None = None, resume: checkpoint.Saved | None = None) -> dict:
+    """Build the scene, run it, and write every output file into ``out``.
+
+    ``resume`` (from :func:`prepare_resume`) continues the run saved in ``out`` instead:
+    its frames and series are kept and extended, and the result equals a run that was never
+    stopped (when the earlier run stopped at a frame time or was interrupted)."""
+    out = Path(out)
+    scene = scenes.build(config)
+    history = None if resume is None else resume.trajectory(scene)
+    resumed_at = [] if resume is None else resume.resumed_at + [resume.time]
+    io.atomic_write_text(out / "config.toml", config_text or config.to_toml())
+    writer = _FrameWriter(out, config, resumed_at=resumed_at,
+                          start=None if resume is None else resume.arrays)
+    _, traj = rollout.simulate(scene, progress=progress, on_frame=writer.on_frame,
+                               raise_on_fault=False, should_stop=should_stop, history=history)
+    writer.finish(traj)
     summary = summarise(scene, traj, t_requested=config.time.t_end)
+    summary.update(stopped_by=traj.stopped_by, resumed_at=resumed_at)
     io.write_json(out / "summary.json", summary)
-    frames = io.read_frames(out / "frames.npz")
+    _plot(out, config, scene, traj)
+    return dict(summary=summary, trajectory=traj, scene=scene)
+
+
+def _plot(out: Path, config: Config, scene, traj):
+    """``snapshots.png``, ``front.png``, ``height.png``, ``diagnostics.png``."""
+    frames = io.read_npz(out / "frames.npz")
     late = [t for t in config.output.snapshot_times if t > float(frames["t"][-1]) + 1e-9]
     if late:
         print(f"jsph: note: snapshot times {late} are after the last frame "
@@ -132,4 +201,3 @@ def run_to_directory(config: Config, out, *, progress=True, should_stop=None,
                                           gravity=float(scene.params.gravity))
         plotting.time_series(s, ["dt", "cg_iterations", "n_free_surface", "spray_fraction",
                                  "kinetic_energy", "max_pressure"], out / "diagnostics.png")
-    return dict(summary=summary, trajectory=traj, scene=scene)

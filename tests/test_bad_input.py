@@ -9,6 +9,9 @@ import dataclasses
 import datetime
 import json
 import math
+import subprocess
+import sys
+import tempfile
 import tomllib
 from pathlib import Path
 
@@ -202,3 +205,47 @@ def test_integer_beyond_the_digit_limit_is_malformed_toml():
     """tomllib raises a bare ValueError for integers over Python's 4300-digit limit."""
     assert "malformed TOML" in rejection("[scene]\ndx = 1" + "0" * 5000)
     assert "scene.dx" in rejection("", ["scene.dx=1" + "0" * 5000])
+
+
+def _bad_file_case():
+    """(config text or None for a missing file, overrides): input the CLI must reject."""
+    field_case = st.sampled_from(FIELDS).flatmap(lambda sf: st.tuples(
+        st.just(f"{sf[0]}.{sf[1].name}"), bad_values(sf[1]).map(toml_value)))
+    return st.one_of(
+        field_case.map(lambda kv: (f"[{kv[0].split('.')[0]}]\n{kv[0].split('.')[1]} = {kv[1]}\n", [])),
+        field_case.map(lambda kv: (SHIPPED, [f"{kv[0]}={kv[1]}"])),
+        OVERRIDE_SYNTAX.map(lambda o: (SHIPPED, [o])),
+        st.builds(lambda s: (s + "\n[[\n", []), st.text(max_size=40)),
+        st.just((None, [])),
+        st.builds(lambda k: (SHIPPED, ["--resume", k]), st.just("somewhere")),
+    )
+
+
+@settings(FAST, max_examples=100)
+@given(case=_bad_file_case())
+def test_cli_rejects_bad_input_cleanly(jsph_run, case):
+    text, extra = case
+    with tempfile.TemporaryDirectory() as tmp:
+        path, out = Path(tmp) / "case.toml", Path(tmp) / "out"
+        if text is not None:
+            path.write_text(text)
+        args = [str(path), "--out", str(out), "--no-progress"]
+        args += extra if extra[:1] == ["--resume"] else [a for o in extra for a in ("--set", o)]
+        code, stderr = jsph_run(*args)
+        lines = stderr.splitlines()
+        assert code == 2
+        assert len(lines) == 1 and lines[0].startswith("jsph: error:"), lines
+        assert not out.exists()
+
+
+def test_cli_subprocess_malformed_toml_and_bad_arguments(tmp_path):
+    """The real command: malformed TOML and an argument error, each one line, no traceback."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[physics\nbeta = 0.9\n")
+    for args in (["run", str(bad), "--out", str(tmp_path / "out")], ["run", "--bogus"]):
+        res = subprocess.run([sys.executable, "-m", "jsph.cli", *args], cwd=tmp_path,
+                             capture_output=True, text=True, timeout=120)
+        assert res.returncode == 2, res.stderr
+        assert res.stderr.startswith("jsph: error:") and res.stderr.count("\n") == 1, res.stderr
+        assert "Traceback" not in res.stderr
+    assert not (tmp_path / "out").exists()

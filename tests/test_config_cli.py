@@ -65,8 +65,8 @@ def test_cli_run_writes_every_output(tmp_path):
                 "--set", "time.t_end=0.05", "--set", "output.snapshot_times=[0.0, 0.05]",
                 "--no-progress", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
-    for name in ("config.toml", "summary.json", "frames.npz", "series.npz", "snapshots.png",
-                 "front.png", "height.png", "diagnostics.png"):
+    for name in ("config.toml", "summary.json", "frames.npz", "series.npz", "checkpoint.npz",
+                 "snapshots.png", "front.png", "height.png", "diagnostics.png"):
         assert (out / name).is_file(), name
     assert len(list((out / "vtk").glob("frame_*.vtk"))) == 6
     summary = json.loads((out / "summary.json").read_text())

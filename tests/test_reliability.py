@@ -1,16 +1,180 @@
-"""Reliability: a numerical fault stops a run with its last good state, never a bad one,
-and nothing is dropped silently.
+"""Reliability: a numerical fault stops a run with its last good state, an interrupted run
+keeps every frame and ``jsph run --resume`` continues it to the result of a run that was
+never stopped, and output files are never half-written or silently replaced.
 
-The runs are the dam break at dx = 0.016 m (162 water particles).
+The runs are the dam break at dx = 0.016 m (162 water particles), frames every 0.02 s.
 """
 import dataclasses
+import errno
+import json
 import math
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
 import jsph
-from jsph import rollout
+from jsph import io, rollout
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = str(ROOT / "configs" / "dam_break.toml")
+SMALL = ["--set", "scene.dx=0.016", "--set", "time.frame_interval=0.02", "--set", "output.vtk=false",
+         "--set", "output.snapshot_times=[0.0, 0.2]", "--no-progress"]
+T_END = 0.4  # s, the reference run
+
+
+def folder_bytes(folder: Path) -> dict:
+    return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, jsph_run):
+    """The run 0 - T_END in one go."""
+    out = tmp_path_factory.mktemp("reference") / "run"
+    code, err = jsph_run(CONFIG, "--out", str(out), *SMALL, "--set", f"time.t_end={T_END}")
+    assert code == 0, err
+    return out
+
+
+def assert_same_run(expected: Path, got: Path) -> float:
+    """Frames, per-step series and step count of two run folders agree (float32 round-off);
+    returns the largest absolute difference of the frames."""
+    fa, fb = io.read_npz(expected / "frames.npz"), io.read_npz(got / "frames.npz")
+    assert fa["t"].shape == fb["t"].shape
+    worst = 0.0
+    for k in rollout.FRAME_KEYS:
+        np.testing.assert_allclose(fb[k], fa[k], rtol=1e-5, atol=1e-6, err_msg=k)
+        worst = max(worst, float(np.max(np.abs(fb[k] - fa[k]))))
+    sa, sb = io.read_npz(expected / "series.npz"), io.read_npz(got / "series.npz")
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        np.testing.assert_allclose(sb[k], sa[k], rtol=1e-5, atol=1e-6, err_msg=k)
+    summary = json.loads((got / "summary.json").read_text())
+    assert summary["completed"] and summary["stopped_by"] is None and summary["fault"] is None
+    assert summary["steps"] == json.loads((expected / "summary.json").read_text())["steps"]
+    print(f"\nresumed run vs one run: max |difference| of the frames = {worst:g}")
+    return worst
+
+
+# ------------------------------------------------------------------ resume
+
+def test_resume_after_a_shorter_run_equals_one_run(tmp_path, reference, jsph_run):
+    out = tmp_path / "run"
+    code, err = jsph_run(CONFIG, "--out", str(out), *SMALL, "--set", f"time.t_end={T_END / 2}")
+    assert code == 0, err
+    code, err = jsph_run("--resume", str(out), "--no-progress", "--set", f"time.t_end={T_END}")
+    assert code == 0, err
+    worst = assert_same_run(reference, out)
+    if jax.default_backend() == "cpu":
+        assert worst == 0.0  # bit for bit
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed_at"] == pytest.approx([T_END / 2])
+    assert jsph.load_config(out / "config.toml").time.t_end == T_END
+
+
+def test_resume_refuses_what_would_break_the_run_and_writes_nothing(tmp_path, reference, jsph_run):
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    before = folder_bytes(run)
+    cases = [
+        (["--set", "physics.beta=0.9"], "physics.beta cannot change on --resume"),
+        (["--set", "time.frame_interval=0.01"], "time.frame_interval cannot change"),
+        (["--set", "time.t_end=0.1"], "already at t = 0.4000 s"),
+        (["--set", "time.t_end=-1"], "time.t_end = -1.0: must be in"),
+        (["--force"], "--force and --resume exclude each other"),
+        (["--out", str(tmp_path / "elsewhere")], "give no --out"),
+        ([CONFIG], "give no CONFIG"),
+    ]
+    for extra, words in cases:
+        code, err = jsph_run("--resume", str(run), *extra)
+        assert code == 2 and err.startswith("jsph: error:") and err.count("\n") == 1, (extra, err)
+        assert words in err, (extra, err)
+    code, err = jsph_run("--resume", str(tmp_path / "nothing"))
+    assert code == 2 and "no checkpoint.npz" in err
+    # a complete run resumed to the same t_end: nothing to do, exit 0
+    assert jsph_run("--resume", str(run), "--no-progress") == (0, "")
+    assert folder_bytes(run) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def _wait_for_checkpoint_past_zero(path: Path, proc, timeout=300.0):
+    """Block until ``path`` holds a state with t > 0 (the run is stepping)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        if path.is_file() and float(io.read_npz(path)["particles.time"]) > 0:
+            return
+        time.sleep(0.02)
+    raise AssertionError("no checkpoint past t = 0")
+
+
+def test_sigint_keeps_every_frame_and_resume_completes(tmp_path, reference, jsph_run):
+    """A real SIGINT to a ``jsph run`` process: exit 130, a summary marked incomplete, every
+    frame so far readable; ``--resume`` then gives the run that was never interrupted."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "jsph.cli", "run", CONFIG, "--out", str(out),
+                             *SMALL, "--set", "time.t_end=1.0"], cwd=tmp_path, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        _wait_for_checkpoint_past_zero(out / "checkpoint.npz", proc)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted by SIGINT" in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] is False and summary["stable"] is False
+    assert summary["stopped_by"] == "SIGINT" and summary["fault"] is None
+    assert 0 < summary["t_end"] < T_END and summary["t_requested"] == 1.0
+    frames = io.read_npz(out / "frames.npz")
+    n = len(frames["t"])
+    assert n >= 2
+    np.testing.assert_allclose(frames["t"], 0.02 * np.arange(n), atol=1e-6)
+    expected = io.read_npz(reference / "frames.npz")
+    for k in rollout.FRAME_KEYS:
+        assert np.isfinite(frames[k]).all()
+        np.testing.assert_allclose(frames[k], expected[k][:n], rtol=1e-5, atol=1e-6, err_msg=k)
+    saved = io.read_npz(out / "checkpoint.npz")
+    assert float(saved["particles.time"]) == pytest.approx(summary["t_end"], abs=1e-9)
+    assert int(saved["n_frames"]) == n and not saved["completed"]
+    code, err = jsph_run("--resume", str(out), "--no-progress", "--set", f"time.t_end={T_END}")
+    assert code == 0, err
+    assert_same_run(reference, out)
+
+
+# ------------------------------------------------------------------ runtime faults
+
+def test_numerical_fault_keeps_the_last_good_frame_and_is_not_resumed(tmp_path, jsph_run):
+    """The seed method as written blows up at t = 0.13 s (NaN, particles thrown out): exit 1,
+    every frame finite, the checkpoint is the last good frame; --resume refuses."""
+    out = tmp_path / "seed"
+    code, err = jsph_run(str(ROOT / "configs" / "dam_break_seed.toml"), "--out", str(out),
+                         "--set", "time.t_end=0.2", "--set", "time.frame_interval=0.02",
+                         "--set", "output.vtk=false", "--set", "output.snapshot_times=[0.0]",
+                         "--no-progress")
+    assert code == 1 and "NaN" in err, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert not summary["stable"] and not summary["completed"] and summary["stopped_by"] == "fault"
+    assert "NaN" in summary["fault"]
+    frames = io.read_npz(out / "frames.npz")
+    assert all(np.isfinite(frames[k]).all() for k in rollout.FRAME_KEYS)
+    assert frames["t"][-1] < summary["t_end"] < frames["t"][-1] + 0.02
+    saved = io.read_npz(out / "checkpoint.npz")
+    assert int(saved["fault"]) & rollout.FAULT_NONFINITE
+    assert int(saved["n_frames"]) == len(frames["t"])
+    assert float(saved["particles.time"]) == pytest.approx(frames["t"][-1], abs=1e-7)
+    np.testing.assert_array_equal(saved["particles.position"], frames["position"][-1])
+    assert all(np.isfinite(saved[f"particles.{k}"]).all() for k in ("velocity", "pressure"))
+    assert len(io.read_npz(out / "series.npz")["time"]) == summary["steps"]
+    code, err = jsph_run("--resume", str(out), "--no-progress")
+    assert code == 2 and "stopped on a fault" in err
 
 
 def _scene(extra=""):
@@ -54,3 +218,61 @@ def test_collapsing_time_step_is_a_fault_not_a_hang():
     _, traj = jsph.simulate(scene, t_end=0.01, progress=False, raise_on_fault=False)
     assert traj.fault & rollout.FAULT_DT and "time step collapsed" in traj.fault_message
     assert traj.steps == 0 and float(traj.final.time) == 0.0
+
+
+# ------------------------------------------------------------------ output safety
+
+class _DiskFull:
+    """A file that takes half of what is written to it, then fails like a full disk."""
+
+    def __init__(self, fh):
+        self.fh = fh
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.fh.close()
+
+    def write(self, data):
+        self.fh.write(data[: len(data) // 2])
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+
+@pytest.mark.parametrize("failure", ["disk full", "rename", "interrupt"])
+def test_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path, monkeypatch, failure):
+    path = tmp_path / "summary.json"
+    io.write_json(path, {"old": 1})
+    real_fdopen = io.os.fdopen
+    if failure == "disk full":
+        monkeypatch.setattr(io.os, "fdopen", lambda fd, mode: _DiskFull(real_fdopen(fd, mode)))
+    else:
+        error = OSError(errno.EXDEV, "rename failed") if failure == "rename" else KeyboardInterrupt()
+
+        def replace(src, dst):
+            raise error
+        monkeypatch.setattr(io.os, "replace", replace)
+    with pytest.raises((OSError, KeyboardInterrupt)):
+        io.write_json(path, {"new": 2})
+    monkeypatch.undo()
+    assert json.loads(path.read_text()) == {"old": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
+
+
+def test_existing_folder_needs_force_which_replaces_only_run_files(tmp_path, jsph_run):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    args = [CONFIG, "--out", str(out), *SMALL, "--set", "time.t_end=0.02", "--set", "output.vtk=true"]
+    code, err = jsph_run(*args)
+    assert code == 2 and "--force" in err and err.count("\n") == 1
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+    # files of an earlier, longer run: none may survive as if the new run had written them
+    (out / "vtk").mkdir()
+    (out / "vtk" / "frame_0099.vtk").write_text("old")
+    (out / "checkpoint.npz").write_text("old")
+    code, err = jsph_run(*args, "--force")
+    assert code == 0, err
+    assert (out / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in (out / "vtk").iterdir()) == ["frame_0000.vtk", "frame_0001.vtk"]
+    assert float(io.read_npz(out / "checkpoint.npz")["particles.time"]) == pytest.approx(0.02)
