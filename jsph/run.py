@@ -233,9 +233,8 @@ def validate_directory(out) -> list[dict]:
             raise FileNotFoundError(f"{str(out)!r}: no {name}; is this a jsph run folder?")
     cfg = config_mod.load(out / "config.toml")
     scene = scenes.build(cfg)
-    with np.load(out / "series.npz") as data:
-        s = {k: data[k] for k in data.files}
-    frames = io.read_frames(out / "frames.npz")
+    s = io.read_npz(out / "series.npz")
+    frames = io.read_npz(out / "frames.npz")
     g, gravity = scene.geometry, float(scene.params.gravity)
     if scene.name == "dam_break":
         rows = validation.dam_break_report(s["time"], s["front"], s["column_height"],

@@ -152,22 +152,23 @@ def test_sigint_keeps_every_frame_and_resume_completes(tmp_path, reference, jsph
 # ------------------------------------------------------------------ runtime faults
 
 def test_numerical_fault_keeps_the_last_good_frame_and_is_not_resumed(tmp_path, jsph_run):
-    """The seed method as written blows up at t = 0.13 s (NaN, particles thrown out): exit 1,
-    every frame finite, the checkpoint is the last good frame; --resume refuses."""
+    """The seed method as written blows up before 0.2 s (NaN, or particles thrown more than
+    half the skin in one step, depending on the wall treatment): exit 1, every frame finite,
+    the checkpoint is the last good frame; --resume refuses."""
     out = tmp_path / "seed"
     code, err = jsph_run(str(ROOT / "configs" / "dam_break_seed.toml"), "--out", str(out),
                          "--set", "time.t_end=0.2", "--set", "time.frame_interval=0.02",
                          "--set", "output.vtk=false", "--set", "output.snapshot_times=[0.0]",
                          "--no-progress")
-    assert code == 1 and "NaN" in err, err
+    assert code == 1 and "run stopped" in err, err
     summary = json.loads((out / "summary.json").read_text())
     assert not summary["stable"] and not summary["completed"] and summary["stopped_by"] == "fault"
-    assert "NaN" in summary["fault"]
+    assert "NaN" in summary["fault"] or "skin" in summary["fault"]
     frames = io.read_npz(out / "frames.npz")
     assert all(np.isfinite(frames[k]).all() for k in rollout.FRAME_KEYS)
     assert frames["t"][-1] < summary["t_end"] < frames["t"][-1] + 0.02
     saved = io.read_npz(out / "checkpoint.npz")
-    assert int(saved["fault"]) & rollout.FAULT_NONFINITE
+    assert int(saved["fault"]) & (rollout.FAULT_NONFINITE | rollout.FAULT_SKIN)
     assert int(saved["n_frames"]) == len(frames["t"])
     assert float(saved["particles.time"]) == pytest.approx(frames["t"][-1], abs=1e-7)
     np.testing.assert_array_equal(saved["particles.position"], frames["position"][-1])

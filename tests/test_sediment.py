@@ -121,26 +121,33 @@ def test_inverted_stratification_goes_unstable():
 
 
 def _front_lag(t_end):
+    """(t, lag) of the c = 2.65 sediment front behind the c = 1 one (the same particles as
+    water) while the c = 1 front advances: from 0.2 s until it is within 2 dx of the far
+    wall. After that both fronts sit at the wall (README: the lag is then 0, and negative
+    by up to a few cm in the backwash)."""
     ref_scene, _, ref = _run("dam_break_sediment.toml", ["physics.c=1.0"], t_end)
     _, _, heavy = _run("dam_break_sediment.toml", [], t_end)
     assert ref.fault == 0 and heavy.fault == 0, (ref.fault_message, heavy.fault_message)
-    t = ref.series["time"]
-    late = t > 0.2
-    lag = t[late], (ref.series["sediment_front"][late]
-                    - np.interp(t[late], heavy.series["time"], heavy.series["sediment_front"]))
-    return lag
+    t, front = ref.series["time"], ref.series["sediment_front"]
+    at_wall = front >= ref_scene.geometry.tank_width - 2 * ref_scene.geometry.dx
+    t_wall = t[np.argmax(at_wall)] if at_wall.any() else t[-1]
+    advancing = (t > 0.2) & (t < t_wall)
+    assert advancing.sum() > 50
+    lag = front[advancing] - np.interp(t[advancing], heavy.series["time"],
+                                       heavy.series["sediment_front"])
+    return t[advancing], lag
 
 
 @pytest.mark.slow
 @pytest.mark.ci
-def test_heavy_sediment_front_lags_water_to_0_6_s():
-    """c = 2.65 against c = 1 (the same particles as water): the sediment front is behind at
-    every time after 0.2 s (seed Figure 8). The 2 s version is in the slow tier."""
-    t, lag = _front_lag(0.6)
+def test_heavy_sediment_front_lags_water_while_it_advances():
+    """c = 2.65 against c = 1: the sediment front is behind at every time after 0.2 s
+    until the fronts reach the far wall (seed Figure 8)."""
+    t, lag = _front_lag(0.45)
     assert np.all(lag > 0), (t[lag <= 0], lag.min())
 
 
 @pytest.mark.slow
-def test_heavy_sediment_dam_break_stable_to_2_s_and_lags():
+def test_heavy_sediment_dam_break_stable_to_2_s():
     t, lag = _front_lag(2.0)
     assert np.all(lag > 0), (t[lag <= 0], lag.min())
