@@ -149,53 +149,6 @@ def validation_figure(t, x_front, h_column, a, path, *, gravity=9.81, time_shift
         T_e, Z_e = validation.load(name)
         keep = T_e <= T.max() + 0.5
         ax1.plot(T_e[keep], Z_e[keep], marker, ms=5, mfc="none", label=validation.DATASETS[name].label)
-    tau, H = validation.dimensionless_height(t, h_column, a, gravity)
-    ax.plot(tau, H, lw=1.6, label=label)
-    tau_e, H_e = validation.load("martin_moyce_table6")
-    ax.plot(tau_e, H_e, "o", mfc="none", label=validation.DATASETS["martin_moyce_table6"].label)
-    return _save_curve_plot(plt, fig, ax, r"$\tau = t\sqrt{g/a}$", r"$H = h/(2a)$", path)
-
-
-def _save_curve_plot(plt, fig, ax, xlabel, ylabel, path):
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
-
-
-def time_series(series: dict, keys, path, *, title=None):
-    """Per-step diagnostics against time, one panel per key."""
-    plt = _plt()
-    fig, axes = plt.subplots(len(keys), 1, figsize=(6.5, 1.8 * len(keys)), sharex=True,
-                             constrained_layout=True, squeeze=False)
-    for ax, key in zip(axes[:, 0], keys):
-        ax.plot(series["time"], series[key], lw=1)
-        ax.set_ylabel(key.replace("_", " "), fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("t [s]")
-    if title:
-        fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
-
-
-def validation_figure(t, x_front, h_column, a, path, *, gravity=9.81, time_shift=0.0):
-    """Front (raw and shifted by ``time_shift``) and residual column height of a dam-break
-    run against the bundled experiments, two panels on the same axes as the data."""
-    plt = _plt()
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
-    T, Z = validation.dimensionless_front(t, x_front, a, gravity)
-    ax1.plot(T, Z, lw=1.6, label="jsph (raw)")
-    if time_shift:
-        ax1.plot(T + time_shift, Z, "--", lw=1.2, label=f"jsph, T + {time_shift:g}")
-    for name, marker in zip(("martin_moyce_table2", "martin_moyce_fig3", "koshizuka_oka_front"), "osd"):
-        T_e, Z_e = validation.load(name)
-        keep = T_e <= T.max() + 0.5
-        ax1.plot(T_e[keep], Z_e[keep], marker, ms=5, mfc="none", label=validation.DATASETS[name].label)
     ax1.set(xlabel=r"$T = t\sqrt{2g/a}$", ylabel=r"$Z = x_{front}/a$")
     tau, H = validation.dimensionless_height(t, h_column, a, gravity)
     ax2.plot(tau, H, lw=1.6, label="jsph")
