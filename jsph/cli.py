@@ -158,14 +158,14 @@ def validate_command(args) -> int:
         if code not in (EXIT_OK,):
             return code
         out = Path(args.out) if args.out else Path("runs") / target.stem
-    from . import run as run_mod
+    from . import diagnostics, run as run_mod
     try:
         rows = run_mod.validate_directory(out)
     except (FileNotFoundError, ValueError) as err:
         return _error(err)
     print(run_mod.format_table(rows))
     if any(r["quantity"].startswith("front") for r in rows):
-        print(f"front: {run_mod.FRONT_DEFINITION}")
+        print(f"front: {diagnostics.FRONT_DEFINITION}")
     print(f"jsph: wrote {out}/validation.json and {out}/validation.png")
     return EXIT_OK if all(r["passed"] for r in rows) else EXIT_FAULT
 

@@ -238,19 +238,15 @@ def _check_value(section: str, f: dataclasses.Field, value: Any):
     return value
 
 
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
 def _check_boxes(name: str, value):
     """A list of boxes ``[x_min, x_max, y_min, y_max]`` (m) with min < max."""
     if not isinstance(value, (list, tuple)):
-        raise ConfigError(f"{name} = {value!r}: must be a list of [x_min, x_max, y_min, y_max] boxes")
+        raise ConfigError(f"{name} = {_show(value)}: must be a list of [x_min, x_max, y_min, y_max] boxes")
     boxes = []
     for k, box in enumerate(value):
         if (not isinstance(box, (list, tuple)) or len(box) != 4
-                or not all(_is_number(x) for x in box)):
-            raise ConfigError(f"{name}[{k}] = {box!r}: must be [x_min, x_max, y_min, y_max] "
+                or any(_finite_float(x) is None for x in box)):
+            raise ConfigError(f"{name}[{k}] = {_show(box)}: must be [x_min, x_max, y_min, y_max] "
                               "(four finite numbers, m)")
         if not (box[0] < box[1] and box[2] < box[3]):
             raise ConfigError(f"{name}[{k}] = {list(box)!r}: needs x_min < x_max and y_min < y_max")

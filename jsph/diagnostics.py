@@ -26,6 +26,9 @@ from .pairs import Pairs
 from .state import FLUID, SEDIMENT
 
 FRONT_MIN_NEIGHBORS = 3
+FRONT_DEFINITION = ("largest x of a water particle with at least 3 moving neighbours within "
+                    "the kernel support 2h (isolated spray excluded), plus dx/2, measured from "
+                    "the back wall x = 0; Z = x_front / a with a = the lattice column width")
 SPRAY_RADIUS = 1.5      # dx
 SPRAY_MIN_NEIGHBORS = 2
 

@@ -193,6 +193,12 @@ class Trajectory:
     def steps(self) -> int:
         return int(len(self.series.get("time", [])))
 
+    def stacked_frames(self) -> dict:
+        """The frames as arrays, as in ``frames.npz`` (``t [F]``, ``position [F,N,2]``, ...)."""
+        out = {k: np.stack(self.frames[k]) for k in FRAME_KEYS}
+        out["kind"] = np.asarray(self.frames["kind"])
+        return out
+
 
 FRAME_KEYS = ("t", "position", "velocity", "pressure", "density")
 

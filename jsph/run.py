@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import checkpoint, io, plotting, rollout, scenes, validation
+from . import checkpoint, diagnostics, io, plotting, rollout, scenes, validation
 from . import config as config_mod
 from .config import Config
 from .state import SEDIMENT, WALL
@@ -220,56 +220,52 @@ def _plot(out: Path, config: Config, scene, traj):
                                  "kinetic_energy", "max_pressure"], out / "diagnostics.png")
 
 
-def validate_directory(out) -> list[dict]:
-    """Compare the run in ``out`` with every reference that fits its scene; writes
-    ``validation.json`` and ``validation.png`` there and returns the table rows.
+def validation_rows(scene, frames: dict, series: dict) -> list[dict]:
+    """The validation table of a run of ``scene``: dam break against the bundled
+    experiments (:func:`jsph.validation.dam_break_report`), a tank at rest against the exact
+    layered hydrostatic state (:func:`jsph.validation.hydrostatic_report`). ``frames`` as in
+    ``frames.npz`` (stacked arrays), ``series`` as in ``series.npz``."""
+    g, gravity = scene.geometry, float(scene.params.gravity)
+    if scene.name == "dam_break":
+        return validation.dam_break_report(series["time"], series["front"],
+                                           series["column_height"], g.column_width,
+                                           gravity=gravity)
+    return validation.hydrostatic_report(
+        frames, series, np.asarray(scene.particles.rest_density), frames["kind"],
+        scene.static.n_moving, g.dx, gravity, g.column_height)
 
-    Dam break: Martin & Moyce Table 2 / Fig. 3 and Koshizuka & Oka fronts, Table 6 column
-    height (:func:`jsph.validation.dam_break_report`). Tank at rest: the exact layered
-    hydrostatic state (:func:`jsph.validation.hydrostatic_report`)."""
+
+def validate_directory(out) -> list[dict]:
+    """Compare the run in ``out`` with every reference that fits its scene
+    (:func:`validation_rows`); writes ``validation.json`` and ``validation.png`` there and
+    returns the table rows."""
     out = Path(out)
     for name in ("config.toml", "series.npz", "frames.npz"):
         if not (out / name).is_file():
             raise FileNotFoundError(f"{str(out)!r}: no {name}; is this a jsph run folder?")
-    cfg = config_mod.load(out / "config.toml")
-    scene = scenes.build(cfg)
+    scene = scenes.build(config_mod.load(out / "config.toml"))
     s = io.read_npz(out / "series.npz")
     frames = io.read_npz(out / "frames.npz")
+    rows = validation_rows(scene, frames, s)
     g, gravity = scene.geometry, float(scene.params.gravity)
     if scene.name == "dam_break":
-        rows = validation.dam_break_report(s["time"], s["front"], s["column_height"],
-                                           g.column_width, gravity=gravity)
         plotting.validation_figure(np.r_[0.0, s["time"]], np.r_[g.column_width, s["front"]],
                                    np.r_[g.column_height, s["column_height"]], g.column_width,
                                    out / "validation.png", gravity=gravity,
                                    time_shift=validation.TIME_SHIFT_T)
     else:
-        rows = validation.hydrostatic_report(
-            frames, s, np.asarray(phase_rest_density(scene)), frames["kind"],
-            scene.static.n_moving, g.dx, gravity, g.column_height)
-        plotting.hydrostatic_figure(frames, np.asarray(phase_rest_density(scene)),
-                                    scene.static.n_moving, g.dx, gravity,
-                                    out / "validation.png")
+        plotting.hydrostatic_figure(frames, np.asarray(scene.particles.rest_density),
+                                    scene.static.n_moving, g.dx, gravity, out / "validation.png")
     io.write_json(out / "validation.json", dict(
         scene=scene.name, dx=g.dx, rows=rows, passed=all(r["passed"] for r in rows),
-        front_definition=FRONT_DEFINITION, time_shift_T=validation.TIME_SHIFT_T))
+        front_definition=diagnostics.FRONT_DEFINITION, time_shift_T=validation.TIME_SHIFT_T))
     return rows
-
-
-FRONT_DEFINITION = ("largest x of a water particle with at least 3 moving neighbours within "
-                    "the kernel support 2h (isolated spray excluded), plus dx/2, measured from "
-                    "the back wall x = 0; Z = x_front / a with a = the lattice column width")
-
-
-def phase_rest_density(scene):
-    """Rest density of every particle with c applied, kg/m^3."""
-    kind = np.asarray(scene.particles.kind)
-    return np.where(kind == SEDIMENT, float(scene.params.c), 1.0) * scene.fluid_rest_density
 
 
 def format_table(rows) -> str:
     """The validation table as aligned text."""
-    head = f"{'dataset':24s} {'quantity':38s} {'points':>6s} {'mean':>9s} {'max':>9s}  {'target':14s} result"
+    head = (f"{'dataset':24s} {'quantity':38s} {'points':>6s} {'mean':>9s} {'max':>9s}  "
+            f"{'target':14s} result")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(f"{r['dataset']:24s} {r['quantity']:38s} {r['points']:6d} {r['mean']:9.4f} "

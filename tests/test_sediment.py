@@ -90,10 +90,8 @@ def test_two_phase_stratified_tank_at_rest():
     with slopes rho_s g and rho_f g (L2 < 3 %), the interface flat within 0.5 dx."""
     scene, final, traj = _run("stratified.toml", [], None)
     assert traj.fault == 0, traj.fault_message
-    frames = {k: (np.stack(v) if k != "kind" else v) for k, v in traj.frames.items()}
-    rows = {r["quantity"]: r for r in validation.hydrostatic_report(
-        frames, traj.series, run_mod.phase_rest_density(scene), frames["kind"],
-        scene.static.n_moving, scene.geometry.dx, 9.81, scene.geometry.column_height)}
+    frames = traj.stacked_frames()
+    rows = {r["quantity"]: r for r in run_mod.validation_rows(scene, frames, traj.series)}
     assert rows["pressure L2 rel. error"]["mean"] < validation.HYDRO_PRESSURE_L2_TARGET_TWO_PHASE
     assert rows["interface spread / dx"]["mean"] < validation.HYDRO_INTERFACE_TARGET
     assert rows["interior free-surface flags (max)"]["mean"] == 0
@@ -109,15 +107,18 @@ def test_two_phase_stratified_tank_at_rest():
 
 @pytest.mark.slow
 @pytest.mark.ci
-@pytest.mark.xfail(strict=True, reason=(
-    "not shown yet: on the perfect lattice with a flat interface the inverted state is an "
-    "unperturbed equilibrium; the sediment centroid sank 0.15 mm in 1 s. Needs a seeded "
-    "interface perturbation (e.g. scene.jitter) and a longer run -- not verified this session."))
 def test_inverted_stratification_goes_unstable():
     """Heavy over light (Rayleigh-Taylor): the sediment must sink through the water -- a
-    check that gravity and the per-particle density enter the right way round."""
-    scene, final, traj = _run("stratified.toml", ["sediment.bottom_layer=0.0",
-                                                  "sediment.boxes=[[0.0, 1.0, 0.5, 1.0]]"], 1.0)
+    check that gravity and the per-particle density enter the right way round.
+
+    On the perfect lattice with a flat interface the inverted state is an unperturbed
+    equilibrium (the centroid sank 0.15 mm in 1 s), so the interface is given a 0.1 m step
+    (left half lower). Measured: 0.055 m at 0.75 s, 0.125 m at 1 s, with the kinetic energy
+    growing ~4x per 0.25 s. With the density or gravity the wrong way round the top layer
+    would be light and the step would only flatten (centroid change < 0.01 m)."""
+    scene, final, traj = _run("stratified.toml", [
+        "sediment.bottom_layer=0.0",
+        "sediment.boxes=[[0.0, 0.5, 0.45, 1.0], [0.5, 1.0, 0.55, 1.0]]"], 1.0)
     s = traj.series
     y0 = float(np.asarray(scene.particles.position)[np.asarray(scene.particles.kind) == SEDIMENT, 1].mean())
     sank = y0 - np.nanmin(s["sediment_centroid_y"])

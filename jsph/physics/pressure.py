@@ -1,7 +1,7 @@
 """Pressure gradient ``(grad P / rho)_a`` for the velocity correction (seed eqs. 16, 19).
 
 * symmetric form (Shao & Lo 2003) in its multi-phase number-density version (Hu & Adams
-  2006, method.md §1.4): ``(1/m_a) sum_b (P_a/sigma_a^2 + P_b/sigma_b^2) grad_a W_ab`` with
+  2006, J. Comput. Phys. 213:844; method.md §1.4): ``(1/m_a) sum_b (P_a/sigma_a^2 + P_b/sigma_b^2) grad_a W_ab`` with
   ``sigma = rho/m``. It equals ``sum_b m_b (P_a/rho_a^2 + P_b/rho_b^2) grad_a W_ab`` for
   equal masses; with unequal masses that form gives a lattice at rest a spurious force
   ``(P_a/rho_a^2) sum_b m_b grad W`` across a sediment/water interface (the stratified tank

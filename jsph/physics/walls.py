@@ -21,7 +21,9 @@ def side_wall_support(acceleration, gravity, mode: str):
     ``grad P = rho (g - Du/Dt)`` (inviscid). Its wall-normal part at a fixed wall is
     ``rho g.n`` (no normal acceleration); along a vertical wall the tangential part is
     ``rho (g + a_y) (y_a - y_w)``, so the factor multiplying ``rho g (y_a - y_w)`` is
-    ``1 + a_y / g`` with ``a_y`` the particle's acceleration over the last step:
+    ``1 + a_y / g`` with ``a_y`` the particle's acceleration over the last step (the same
+    ``dP = rho (g - a) . dr`` extrapolation as the wall pressure of Adami, Hu & Adams 2012,
+    J. Comput. Phys. 231:7057, applied here per fluid-wall pair):
 
     * ``"momentum"``: ``clip(1 + a_y/g, 0, 1)`` -- water at rest gets the full hydrostatic
       support (1), a film falling freely or decelerating under gravity along the wall gets
