@@ -65,10 +65,10 @@ def _wall_gap(scene, traj):
 @pytest.mark.ci
 @pytest.mark.xfail(strict=True, reason=(
     "T2 motion targets not met: max |u| = 3.5e-3..4.9e-3 sqrt(gH) after 0.5 s (target 1e-3) and "
-    "0.6 dx displacement (target 0.1 dx); a particle came within 0.25 dx of a wall (target 0.5 dx). Cause: the PPE gives the second row under the surface "
-    "234 Pa next to a side wall (272 Pa hydrostatic, 257 Pa mid-tank) while the wall mirror "
-    "extrapolates the exact hydrostatic 272 Pa, so the corner particles creep inward at ~5 mm/s; "
-    "a square-lattice shear mode then grows in the deep water after ~1.3 s. See README."))
+    "0.6 dx displacement (target 0.1 dx); a particle came within 0.25 dx of a wall (target 0.5 dx). The two top-corner "
+    "surface particles creep inward at ~5 mm/s (the PPE gives 234 Pa under them, 272 Pa "
+    "hydrostatic; an Adami-type fluid wall pressure did not help), then a square-lattice shear "
+    "mode grows in the deep water after ~1.3 s. See README."))
 def test_hydrostatic_tank_stays_at_rest(tank_at_rest):
     """T2 (method.md): max |u| < 1e-3 sqrt(gH) after 0.5 s, displacement < 0.1 dx, no
     particle closer than 0.5 dx to a wall (measured 0.25 dx: the creeping corner particles)."""
