@@ -83,11 +83,12 @@ class SolverConfig:
                                       doc="AV reference speed, m/s (default 10 sqrt(2 g H))")
     shifting: float = _spec(1.0, lo=0.0, hi=100.0, doc="Fickian shifting coefficient A")
     mirror_walls: bool = _spec(True, doc="hydrostatic-mirror Neumann walls")
-    side_walls: str = _spec("momentum", choices=SIDE_WALL_MODES,
+    side_walls: str = _spec("image", choices=SIDE_WALL_MODES,
                             doc="tangential pressure extrapolation at vertical walls")
     wall_guard: bool = _spec(True, doc="kinematic wall guard")
     gravity_consistent_walls: bool = _spec(True, doc="walls follow the gravity predictor")
     tic_gradient: bool = _spec(True, doc="tensile-instability-control gradient")
+    interior_difference: bool = _spec(True, doc="difference-form gradient except at the free surface and phase interfaces")
     cluster_dirichlet: bool = _spec(True, doc="free-floating clusters get P = 0")
     surface_doubling: bool = _spec(True, doc="mirror doubling of the surface gradient")
     surface_geometry_check: bool = _spec(True, doc="flag free surface only where the support is geometrically open")

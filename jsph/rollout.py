@@ -99,7 +99,7 @@ def make_advance(static: Static):
         collapsed = (info.dt < DT_COLLAPSE * params.dt_max) & (info.dt < t_stop - particles.time)
         pos = new.position[:m]
         inside = jnp.all((pos > jnp.asarray(static.domain_lo)) & (pos < jnp.asarray(static.domain_hi)))
-        fault = (jnp.where(nbrs.overflow, FAULT_OVERFLOW, 0)
+        fault = (jnp.where(nbrs.overflow | info.image_overflow, FAULT_OVERFLOW, 0)
                  | jnp.where(nbrs.out_of_domain | ~inside, FAULT_DOMAIN, 0)
                  | jnp.where(finite, 0, FAULT_NONFINITE)
                  | jnp.where(info.cg_iterations >= static.cg_maxiter, FAULT_CG, 0)

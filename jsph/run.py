@@ -8,7 +8,9 @@
 * ``series.npz`` -- every per-step diagnostic (time, dt, CG iterations, front, ...);
 * ``checkpoint.npz`` -- the state to continue from (:mod:`jsph.checkpoint`, ``--resume``);
 * ``summary.json`` -- counts, timings, CG statistics, stability, front and column height;
-* ``snapshots.png``, ``front.png``, ``height.png``, ``diagnostics.png``;
+* ``snapshots.png``, ``front.png``, ``height.png``, ``diagnostics.png``; with sediment also
+  ``snapshots_phase.png`` (coloured by phase) and ``sediment.png`` (sediment front and
+  centroid against the water front);
 * ``vtk/frame_XXXX.vtk`` -- ParaView-readable particle frames.
 """
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 from . import checkpoint, diagnostics, io, plotting, rollout, scenes, validation
 from . import config as config_mod
 from .config import Config
-from .state import SEDIMENT, WALL
+from .state import FLUID, SEDIMENT, WALL
 
 FRAME_WRITE_INTERVAL_S = 2.0  # rewrite frames.npz at most this often (and always at the end)
 
@@ -195,7 +197,8 @@ def run_to_directory(config: Config, out, *, progress=True, should_stop=None,
 
 
 def _plot(out: Path, config: Config, scene, traj):
-    """``snapshots.png``, ``front.png``, ``height.png``, ``diagnostics.png``."""
+    """``snapshots.png``, ``front.png``, ``height.png``, ``diagnostics.png`` (+ the sediment
+    plots when the scene has sediment)."""
     frames = io.read_npz(out / "frames.npz")
     late = [t for t in config.output.snapshot_times if t > float(frames["t"][-1]) + 1e-9]
     if late:
@@ -218,6 +221,31 @@ def _plot(out: Path, config: Config, scene, traj):
                                           gravity=float(scene.params.gravity))
         plotting.time_series(s, ["dt", "cg_iterations", "n_free_surface", "spray_fraction",
                                  "kinetic_energy", "max_pressure"], out / "diagnostics.png")
+    if len(frames["t"]) > 0 and np.any(np.asarray(frames["kind"]) == SEDIMENT):
+        plotting.snapshot_grid(frames, config.output.snapshot_times, out / "snapshots_phase.png",
+                               field="phase", geometry=scene.geometry,
+                               title=f"jsph {scene.name}, c = {float(scene.params.c):g}: "
+                                     "sediment (brown) and water (blue)")
+        if traj.series:
+            t = np.r_[0.0, traj.series["time"]]
+            first = _first_frame_fronts(frames, scene)
+            plotting.curves(
+                [(t, np.r_[first[0], traj.series["front"]]),
+                 (t, np.r_[first[1], traj.series["sediment_front"]]),
+                 (t, np.r_[first[2], traj.series["sediment_centroid_x"]])],
+                ["water front", "sediment front", "sediment centroid x"],
+                "t [s]", "x [m]", out / "sediment.png")
+
+
+def _first_frame_fronts(frames, scene):
+    """Water front, sediment front (``diagnostics.front_position``: outermost particle +
+    dx/2) and sediment centroid x at the first frame, m (the series start after step 1)."""
+    kind = np.asarray(frames["kind"])
+    x = np.asarray(frames["position"][0])[:, 0]
+    half = 0.5 * scene.geometry.dx
+    water, sediment = kind == FLUID, kind == SEDIMENT
+    water_front = float(x[water].max()) + half if water.any() else float("nan")
+    return water_front, float(x[sediment].max()) + half, float(x[sediment].mean())
 
 
 def validation_rows(scene, frames: dict, series: dict) -> list[dict]:

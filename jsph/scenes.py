@@ -17,11 +17,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import kernels, validation
-from .config import Config
+from .config import Config, ConfigError
 from .neighbors import estimate_capacity
 from .state import FLUID, SEDIMENT, WALL, Params, Particles, Static
 
@@ -114,6 +115,11 @@ def build(config: Config) -> Scene:
     # moving particles carry their own mass and rest density (seed eqs. 21-22)
     phase = np.where(kind == SEDIMENT, ph.c, 1.0)
 
+    if sv.dtype == "float64" and not jax.config.jax_enable_x64:
+        # without x64 JAX silently makes every float64 array float32
+        raise ConfigError("solver.dtype = 'float64' needs 64-bit JAX: call "
+                          "jax.config.update('jax_enable_x64', True) before building the scene "
+                          "(the jsph command does this itself)")
     dtype = jnp.float64 if sv.dtype == "float64" else jnp.float32
     kappa_max = sv.kappa_max if sv.kappa_max is not None else ph.kappa
     skin = 0.5 * dx
@@ -135,6 +141,7 @@ def build(config: Config) -> Scene:
         free_surface=sv.free_surface, mirror_walls=sv.mirror_walls, side_walls=sv.side_walls,
         wall_guard=sv.wall_guard,
         gravity_consistent_walls=sv.gravity_consistent_walls, tic_gradient=sv.tic_gradient,
+        interior_difference=sv.interior_difference,
         cluster_dirichlet=sv.cluster_dirichlet, surface_doubling=sv.surface_doubling,
         surface_geometry_check=sv.surface_geometry_check,
         dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx, fluid_rest_density=ph.rho0)

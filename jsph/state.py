@@ -27,7 +27,7 @@ KIND_NAMES = {FLUID: "fluid", SEDIMENT: "sediment", WALL: "wall"}
 SOURCE_TERMS = ("density_invariant", "divergence_free", "mixed")
 FREE_SURFACE_MODES = ("hard", "soft")
 DTYPES = ("float32", "float64")
-SIDE_WALL_MODES = ("momentum", "hydrostatic", "normal")
+SIDE_WALL_MODES = ("momentum", "hydrostatic", "normal", "image")
 
 
 def _register(cls, data_fields, meta_fields=()):
@@ -139,12 +139,18 @@ class Static:
       soft_width: width k of the soft indicator in units of sigma0.
       mirror_walls: hydrostatic-mirror Neumann walls (method.md §1.3 A); False
         gives the literal ``P_w = P_a`` treatment.
-      side_walls: tangential part of the mirror at vertical walls, one of
-        ``SIDE_WALL_MODES`` (:func:`jsph.physics.walls.mirror_pressure_jump`).
+      side_walls: vertical-wall treatment, one of ``SIDE_WALL_MODES``: ``"image"``
+        (default) makes each side wall a symmetry plane -- a wall particle carries the
+        fluid pressure, number density and density at its mirror image
+        (:func:`jsph.physics.walls.image_values`); the others extrapolate the pressure of
+        the fluid particle along the wall (:func:`jsph.physics.walls.mirror_pressure_jump`).
       wall_guard: zero the wall-normal inward velocity within ``0.25 dx`` of a wall.
       gravity_consistent_walls: walls follow the gravity predictor when rho* and
         div u* are evaluated (method.md §7).
       tic_gradient: tensile-instability control pressure gradient.
+      interior_difference: symmetric pressure gradient on the free surface, its
+        neighbours and phase interfaces, difference form elsewhere
+        (:func:`jsph.physics.pressure.gradient`).
       cluster_dirichlet: free-floating clusters without a free-surface node get P = 0.
       surface_doubling: mirror-particle doubling of the free-surface gradient (eqs. 10-11).
       surface_geometry_check: a particle below the density threshold is flagged free
@@ -170,10 +176,11 @@ class Static:
     free_surface: str = "hard"
     soft_width: float = 0.01
     mirror_walls: bool = True
-    side_walls: str = "momentum"
+    side_walls: str = "image"
     wall_guard: bool = True
     gravity_consistent_walls: bool = True
     tic_gradient: bool = True
+    interior_difference: bool = True
     cluster_dirichlet: bool = True
     surface_doubling: bool = True
     surface_geometry_check: bool = True

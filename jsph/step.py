@@ -9,8 +9,8 @@
     position     r^{n+1}_a = r^n_a + dt (u^n_a + u^{n+1}_a) / 2               (20)
 
 plus the stabilising additions the defaults switch on (README, "Changes to the seed
-method"): hydrostatic-mirror walls with a gravity-consistent predictor and a kinematic
-guard, the mixed source with a fixed relaxation time, the TIC pressure gradient,
+method"): hydrostatic-mirror bed and symmetry-image side walls with a
+gravity-consistent predictor and a kinematic guard, the mixed source with a fixed relaxation time, the TIC pressure gradient,
 free-floating clusters made Dirichlet, artificial viscosity between approaching fluid
 pairs, Fickian shifting. Each is a :class:`~jsph.state.Static` switch or a
 :class:`~jsph.state.Params` coefficient (0 = off), so the literal seed scheme remains
@@ -24,7 +24,8 @@ import jax
 import jax.numpy as jnp
 
 from . import kernels
-from .neighbors import NeighborList, max_displacement
+from .neighbors import NeighborList, make_grid, max_displacement
+from .neighbors import build as build_neighbors
 from .pairs import pair_geometry
 from .physics import density, ppe, pressure, shifting, surface, viscosity, walls
 from .state import SEDIMENT, Params, Particles, Static
@@ -40,6 +41,8 @@ class StepInfo:
     interior: zero by construction while ``surface_geometry_check`` is on (the audit of
     the literal density threshold); ``n_interior_low_density`` counts interior particles
     below ``beta sigma0`` whatever the switch (stretched, sparse regions).
+    ``image_overflow`` is set when the side-wall image list (``side_walls = "image"``)
+    overflowed (reported as a neighbour-list overflow).
     ``interior_number_density`` is the mean of ``sigma^{n+1}`` over the interior particles,
     1/m^2 (the volume diagnostic)."""
     dt: jax.Array
@@ -52,6 +55,7 @@ class StepInfo:
     density_error: jax.Array
     interior_number_density: jax.Array
     max_displacement: jax.Array
+    image_overflow: jax.Array
     max_speed: jax.Array
     max_pressure: jax.Array
     min_pressure: jax.Array
@@ -105,8 +109,14 @@ def time_step(particles: Particles, params: Params, static: Static, t_stop=jnp.i
     rest = t_stop - particles.time
     finite = jnp.isfinite(rest) & (rest > 0)
     safe_rest = jnp.where(finite, rest, 1.0)
+    # (the 1e-6 slack lets a remainder up to 1e-6 dt above the limit go in one step of
+    # rest / n_left: taking min(dt, rest / n_left) there would leave a sliver of ~1e-6 dt,
+    # which in float64 is above the frame-time tolerance and is stepped)
     n_left = jnp.maximum(jnp.ceil(safe_rest / dt * (1.0 - 1e-6)), 1.0)
-    return jnp.where(finite, jnp.minimum(dt, safe_rest / n_left), jnp.minimum(dt, rest))
+    return jnp.where(finite, safe_rest / n_left, jnp.minimum(dt, rest))
+
+
+IMAGE_CUTOFF = 1.25  #: side-wall image search radius / dx (the interpolant's support is dx)
 
 
 def make_step(static: Static):
@@ -118,6 +128,11 @@ def make_step(static: Static):
     """
     m = static.n_moving
     dx = static.dx
+    image_walls = static.mirror_walls and static.side_walls == "image"
+    if image_walls:
+        image_grid = make_grid(static.domain_lo, static.domain_hi, dx)
+        image_capacity = max(8, static.capacity // 5)
+        image_cell_capacity = max(8, static.cell_capacity // 2)
 
     def step_fn(particles: Particles, neighbors: NeighborList, params: Params, t_stop=jnp.inf):
         dtype = particles.position.dtype
@@ -131,8 +146,25 @@ def make_step(static: Static):
         mass = particles.mass[:m]
         rho_n = particles.density[:m]
 
+        image_overflow = jnp.asarray(False)
+        if image_walls:
+            # side-wall images (symmetry planes, walls.image_values) and the fluid near them
+            images, side = walls.side_wall_images(position[m:], static.tank)
+            image_nbrs = build_neighbors(
+                jax.lax.stop_gradient(jnp.concatenate([images, r_n])), n_rows=images.shape[0],
+                cutoff=IMAGE_CUTOFF * dx, grid=image_grid, capacity=image_capacity,
+                cell_capacity=image_cell_capacity)
+            image_idx = image_nbrs.idx - images.shape[0]  # pad and images -> < 0 or >= m
+            image_idx = jnp.where(image_idx < 0, m, image_idx)
+            image_overflow = image_nbrs.overflow
+            wall_index = jnp.clip(neighbors.idx - m, 0, images.shape[0] - 1)
+
+        def geometry(r_moving, wall_position):
+            return pair_geometry(r_moving, jnp.concatenate([r_moving, wall_position]),
+                                 neighbors.idx, h)
+
         # -- prediction (eqs. 12-14): gravity, laminar and artificial viscosity at r^n
-        pairs_n = pair_geometry(r_n, position, neighbors.idx, h)
+        pairs_n = geometry(r_n, position[m:])
         accel = gravity_vec + viscosity.laminar(pairs_n, u_n, rho_n, mass, params.nu)
         accel = accel + viscosity.artificial(pairs_n, u_n, rho_n, mass, params.art_visc,
                                              params.sound_speed)
@@ -145,8 +177,7 @@ def make_step(static: Static):
         if static.gravity_consistent_walls:
             wall_position = walls.gravity_shift(wall_position, params.gravity, dt)
             wall_velocity = dt * gravity_vec
-        pairs_s = pair_geometry(r_star, jnp.concatenate([r_star, wall_position]),
-                                neighbors.idx, h)
+        pairs_s = geometry(r_star, wall_position)
         sigma_star = density.number_density(pairs_s)
         rho_star = mass * sigma_star
         surf = surface.indicator(sigma_star, sigma0, params.beta, mode=static.free_surface,
@@ -177,14 +208,44 @@ def make_step(static: Static):
                                               support, particles.pressure[:m])
         else:
             jump = jnp.zeros_like(pairs_s.w)
+        coupling = wall_sigma = wall_rho = None
+        if image_walls:
+            # symmetry-plane side walls: the wall pressure is the image of the unknown
+            # pressure (implicit in the PPE), the wall's volume and density those of the
+            # fluid at the image (known: they do not depend on P)
+            side_pair = pairs_s.wall & ~horizontal_pair
+            weights, found = walls.image_weights(images, side, r_star, image_idx, dx)
+            coupling = walls.ImageCoupling(pair=side_pair, wall_index=wall_index,
+                                           image_idx=image_idx, weights=weights)
+            state, _ = walls.image_values(weights, found,
+                                          jnp.stack([sigma_star, rho_star], axis=-1), image_idx)
+            known = side_pair & found[wall_index]
+            wall_sigma = jnp.where(known, state[wall_index, 0], sigma_star[:, None])
+            wall_rho = jnp.where(known, state[wall_index, 1], rho_star[:, None])
         p_new, info = ppe.solve(pairs_s, density=rho_star, mass=mass, source=source,
                                 wall_jump=jump, dirichlet=dirichlet,
                                 pressure_guess=particles.pressure[:m],
-                                tol=static.cg_tol, maxiter=static.cg_maxiter)
+                                tol=static.cg_tol, maxiter=static.cg_maxiter, image=coupling,
+                                wall_volume=None if wall_sigma is None else 1.0 / wall_sigma,
+                                wall_density=wall_rho)
+        if image_walls:
+            jump = jnp.where(side_pair, coupling.wall_pressure(p_new)[wall_index] - p_new[:, None],
+                             jump)
 
         # -- correction (eqs. 16, 19) with free-surface mirror doubling (eqs. 10-11)
+        symmetric_rows = None
+        if static.interior_difference:
+            # symmetric form on the free surface and its neighbours (truncated support, where
+            # the difference form underestimates grad P and the surface rows sink) and at
+            # phase interfaces (where it is the multi-phase-consistent form); difference
+            # elsewhere
+            interface = jnp.any(pairs_s.moving & (pairs_s.gather(mass) != mass[:, None]), axis=1)
+            surface_row = dirichlet > 0.5
+            surface_row = surface_row | jnp.any(pairs_s.moving & surface_row[pairs_s.b], axis=1)
+            symmetric_rows = surface_row | interface
         grad_p = pressure.gradient(pairs_s, pressure=p_new, density=rho_star, mass=mass,
-                                   wall_jump=jump, tic=static.tic_gradient)
+                                   wall_jump=jump, tic=static.tic_gradient, wall_sigma=wall_sigma,
+                                   symmetric=symmetric_rows)
         if static.surface_doubling:
             grad_p = grad_p * pressure.surface_doubling(surf, sigma_star, sigma0)[:, None]
         u_new = u_star - dt * grad_p
@@ -197,8 +258,7 @@ def make_step(static: Static):
         r_new = r_n + 0.5 * dt * (u_old + u_new)
 
         # -- Fickian shifting at r^{n+1} (optional; A = 0 switches it off)
-        pairs_new = pair_geometry(r_new, jnp.concatenate([r_new, position[m:]]),
-                                  neighbors.idx, h)
+        pairs_new = geometry(r_new, position[m:])
         sigma_new = density.number_density(pairs_new)
         near_surface = flagged | jnp.any(pairs_new.moving & flagged[pairs_new.b], axis=1)
         delta = shifting.shift(pairs_new, sigma=sigma_new, velocity=u_new,
@@ -227,6 +287,7 @@ def make_step(static: Static):
             interior_number_density=(jnp.sum(jnp.where(inner, sigma_new, 0.0))
                                      / jnp.maximum(jnp.sum(inner), 1)),
             max_displacement=max_displacement(new.position, neighbors),
+            image_overflow=image_overflow,
             max_speed=jnp.max(kernels.safe_norm(u_new)),
             max_pressure=jnp.max(p_new), min_pressure=jnp.min(p_new),
             end_pairs=pairs_new)

@@ -97,3 +97,22 @@ def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path):
     assert not out.exists()
     missing = _jsph("run", str(tmp_path / "nope.toml"), cwd=tmp_path)
     assert missing.returncode == 2 and "not found" in missing.stderr
+
+
+def test_sediment_run_writes_phase_plots(tmp_path):
+    """A run with sediment also writes the snapshots coloured by phase and the sediment
+    front against the water front (issue: sediment diagnostics); a water-only run does not."""
+    from jsph import run as run_mod
+
+    cfg = jsph.load_config(ROOT / "configs" / "dam_break_sediment.toml",
+                           ["time.t_end=0.03", "output.snapshot_times=[0.0, 0.03]",
+                            "output.vtk=false"])
+    (tmp_path / "sed").mkdir()
+    (tmp_path / "water").mkdir()
+    run_mod.run_to_directory(cfg, tmp_path / "sed", progress=False)
+    for name in ("snapshots_phase.png", "sediment.png"):
+        assert (tmp_path / "sed" / name).stat().st_size > 10_000, name
+    water = jsph.load_config(ROOT / "configs" / "dam_break.toml",
+                             ["time.t_end=0.01", "output.vtk=false"])
+    run_mod.run_to_directory(water, tmp_path / "water", progress=False)
+    assert not (tmp_path / "water" / "snapshots_phase.png").exists()

@@ -83,12 +83,17 @@ def test_mass_and_rest_density_follow_c_under_jit_grad_and_vmap():
     np.testing.assert_allclose(np.asarray(masses) / masses[0], [1.0, 2.0, 4.0], rtol=1e-5)
 
 
+@pytest.fixture(scope="module")
+def stratified_run():
+    return _run("stratified.toml", [], None)
+
+
 @pytest.mark.slow
 @pytest.mark.ci
-def test_two_phase_stratified_tank_at_rest():
+def test_two_phase_stratified_tank_at_rest(stratified_run):
     """T7: 0.5 m of sediment (c = 2.65) under 0.5 m of water, 2 s: pressure piecewise linear
     with slopes rho_s g and rho_f g (L2 < 3 %), the interface flat within 0.5 dx."""
-    scene, final, traj = _run("stratified.toml", [], None)
+    scene, final, traj = stratified_run
     assert traj.fault == 0, traj.fault_message
     frames = traj.stacked_frames()
     rows = {r["quantity"]: r for r in run_mod.validation_rows(scene, frames, traj.series)}
@@ -103,6 +108,19 @@ def test_two_phase_stratified_tank_at_rest():
         inner = (kind == phase) & (np.abs(y - 0.5) > 2 * scene.geometry.dx) & (y < 0.9)
         slope = -np.polyfit(y[inner], p[inner], 1)[0]
         assert slope == pytest.approx(rho * 9.81, rel=0.03), phase
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+@pytest.mark.xfail(strict=True, reason=(
+    "T7 speed: max |u| after 0.5 s is 1.07e-3 sqrt(gH) (target 1e-3), at t = 2 s, from the "
+    "same slowly growing bed-corner mode as the single-phase tank (README, 'Tank at rest'); "
+    "it was 3.5e-3 before the image side walls. Displacement 0.08 dx, interface spread 0.014 dx."))
+def test_two_phase_stratified_tank_speed(stratified_run):
+    """T7: max |u| < 1e-3 sqrt(gH) after 0.5 s."""
+    scene, final, traj = stratified_run
+    rows = {r["quantity"]: r for r in run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)}
+    assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET
 
 
 @pytest.mark.slow

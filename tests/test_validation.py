@@ -63,17 +63,49 @@ def _wall_gap(scene, traj):
 
 @pytest.mark.slow
 @pytest.mark.ci
-@pytest.mark.xfail(strict=True, reason=(
-    "T2 motion targets not met: max |u| = 3.5e-3..4.9e-3 sqrt(gH) after 0.5 s (target 1e-3) and "
-    "0.6 dx displacement (target 0.1 dx); a particle came within 0.25 dx of a wall (target 0.5 dx). The two top-corner "
-    "surface particles creep inward at ~5 mm/s (the PPE gives 234 Pa under them, 272 Pa "
-    "hydrostatic; an Adami-type fluid wall pressure did not help), then a square-lattice shear "
-    "mode grows in the deep water after ~1.3 s. See README."))
-def test_hydrostatic_tank_stays_at_rest(tank_at_rest):
-    """T2 (method.md): max |u| < 1e-3 sqrt(gH) after 0.5 s, displacement < 0.1 dx, no
-    particle closer than 0.5 dx to a wall (measured 0.25 dx: the creeping corner particles)."""
+def test_hydrostatic_tank_particles_stay_in_place(tank_at_rest):
+    """T2 (method.md): no particle moves more than 0.1 dx in 2 s (default scheme: image side
+    walls, difference-form gradient in the interior). Measured: 0.08 dx (0.6 dx before)."""
     scene, _, traj, rows = tank_at_rest
+    assert rows["max displacement / dx"]["mean"] < validation.HYDRO_DISPLACEMENT_TARGET
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+@pytest.mark.xfail(strict=True, reason=(
+    "T2 speed: max |u| after 0.5 s is 1.07e-3 sqrt(gH) (target 1e-3), reached at t = 2 s by a "
+    "slowly growing mode of the bed-corner particle (2e-4 at 0.8 s, 5.6e-4 at 1.6 s); it was "
+    "4.9e-3 before the image side walls and the interior difference gradient. README."))
+def test_hydrostatic_tank_speed(tank_at_rest):
+    """T2 (method.md): max |u| < 1e-3 sqrt(gH) after 0.5 s."""
+    scene, _, traj, rows = tank_at_rest
+    assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+@pytest.mark.xfail(strict=True, reason=(
+    "T2 wall distance: the lattice starts with the first fluid row exactly 0.5 dx from each "
+    "wall plane, so any motion towards a wall breaks 'no particle closer than 0.5 dx'; the "
+    "closest came to 0.44 dx (the bed-corner particle, 0.06 dx of motion, within the 0.1 dx "
+    "displacement target). README."))
+def test_hydrostatic_tank_wall_distance(tank_at_rest):
+    """T2: no fluid particle closer than 0.5 dx to a wall plane."""
+    scene, _, traj, _ = tank_at_rest
     assert _wall_gap(scene, traj) >= 0.5 * scene.geometry.dx
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+@pytest.mark.xfail(strict=True, reason=(
+    "default (symmetric) pressure gradient at rest: a diagonal shear mode of the square "
+    "lattice grows from the bed corners after ~1.2 s (e-folding ~0.2 s, the same in float32 "
+    "and float64; absent at h = 1.2 dx, violent at 1.5 dx): max |u| 4.2e-3 sqrt(gH), "
+    "0.19 dx displacement by 2 s. README, 'Tank at rest'."))
+def test_hydrostatic_tank_at_rest_with_the_symmetric_gradient():
+    """T2 motion targets with the dam break's pressure gradient (symmetric everywhere)."""
+    scene, _, traj = _simulate("hydrostatic.toml", ["solver.interior_difference=false"])
+    rows = _hydrostatic_rows(scene, traj)
     assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET
     assert rows["max displacement / dx"]["mean"] < validation.HYDRO_DISPLACEMENT_TARGET
 

@@ -16,9 +16,11 @@ needs, also when masses differ between phases. Free-surface rows are eliminated
 symmetrically, in a form that also admits a soft indicator s in [0, 1]
 (method.md §4.2): solve ``[(I-S) A (I-S) + S] q = (I-S) b`` and set ``P = (I-S) q``.
 
-Wall neighbours are hydrostatic mirrors of particle a (mass m_a, density rho_a,
-``P_w = P_a + J_aw``, see :mod:`jsph.physics.walls`), so their term is known and moves
-to the right-hand side.
+Wall neighbours are either hydrostatic mirrors of particle a (mass m_a, density rho_a,
+``P_w = P_a + J_aw``: a known jump, moved to the right-hand side) or symmetry images
+(side walls: ``P_w`` is the fluid pressure at the wall particle's mirror image, an
+implicit coupling in symmetric least-squares form); see :mod:`jsph.physics.walls` and
+:func:`solve`. Either way the matrix stays symmetric.
 
 Source terms ``s_a`` (right-hand side of ``L(P) = s``), all relative to each particle's
 own rest state (phase-blind number density):
@@ -52,7 +54,7 @@ def shao_laplacian(pairs: Pairs, pressure, density, mass):
     return pairs.sum_moving(pairs.gather(mass) * 8.0 / rho_sum**2 * p_ab * pairs.f_ab)
 
 
-def pair_weights(pairs: Pairs, density, mass):
+def pair_weights(pairs: Pairs, density, mass, wall_volume=None, wall_density=None):
     """SPD pair weights: moving ``w_ab`` and wall-mirror ``w_aw`` [M, K] (>= 0), m^4/(kg/m^3)/m^2.
 
     Volume form ``w_ab = -4 V_a V_b F_ab / (rho_a + rho_b)`` with ``V = m / rho = 1/sigma``
@@ -62,12 +64,17 @@ def pair_weights(pairs: Pairs, density, mass):
     sediment/water interface Shao's ``m_b / rho_bar`` volume factor is off by
     ``2c/(1+c)`` (45 % at c = 2.65), this one uses each neighbour's true volume and the
     flux-continuous harmonic mean ``2/(rho_a + rho_b)`` of ``1/rho``. Wall mirrors have
-    ``V_a, rho_a``."""
+    ``V_a, rho_a`` unless ``wall_volume``, ``wall_density`` [M, K] give the wall's own
+    (symmetry-image walls: the state of the fluid at the image)."""
     volume = mass / density
     rho_sum = density[:, None] + pairs.gather(density)
     w_moving = jnp.where(
         pairs.moving, -4.0 * volume[:, None] * pairs.gather(volume) * pairs.f_ab / rho_sum, 0.0)
-    w_wall = jnp.where(pairs.wall, -2.0 * (volume**2 / density)[:, None] * pairs.f_ab, 0.0)
+    if wall_volume is None:
+        w_wall = jnp.where(pairs.wall, -2.0 * (volume**2 / density)[:, None] * pairs.f_ab, 0.0)
+    else:
+        w_wall = jnp.where(pairs.wall, -4.0 * volume[:, None] * wall_volume * pairs.f_ab
+                           / (density[:, None] + wall_density), 0.0)
     return w_moving, w_wall
 
 
@@ -132,28 +139,62 @@ def _pcg(matvec, b, inv_diag, threshold_norm, maxiter):
 
 
 def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure_guess,
-          tol: float, maxiter: int):
+          tol: float, maxiter: int, image=None, wall_volume=None, wall_density=None):
     """Solve the PPE for the moving particles' pressure [M] Pa.
 
     Args:
       density: [M] rho*_a; mass: [M] m_a; source: [M] s_a;
       wall_jump: [M, K] ``P_w - P_a`` on wall pairs (0 for plain Neumann);
+      image: optional :class:`~jsph.physics.walls.ImageCoupling`, the side-wall pairs
+        whose wall pressure is the image ``P_w = sum_f s_wf P_f`` of the unknown pressure
+        (symmetry-plane walls). The coupling enters as the gradient of
+        ``1/4 sum_(a,w) w_aw (P_a - P_w)^2``, a sum of squares, so the matrix stays
+        symmetric positive (semi-)definite; on the lattice (``P_w`` = the pressure of the
+        fluid particle at the image) it is exactly ``sum_w w_aw (P_a - P_w)`` in every row;
+      wall_volume, wall_density: optional [M, K] wall volume and density (see
+        :func:`pair_weights`);
       dirichlet: [M] indicator S in [0, 1] (1: P = 0);
       pressure_guess: [M] warm start (previous pressure), used as a correction from
         zero so the implicit adjoint solve is not corrupted (method.md §7).
     Returns: pressure [M], :class:`SolveInfo`.
     """
-    w_moving, w_wall = pair_weights(pairs, density, mass)
+    w_moving, w_wall = pair_weights(pairs, density, mass, wall_volume, wall_density)
     keep = 1.0 - dirichlet
+    m = density.shape[0]
+    if image is None:
+        image_term = None
+        image_diag = 0.0
+    else:
+        # an image without fluid (air, P_w = 0) has no reciprocal pair: count it twice so its
+        # row term is w_aw (P_a - 0), as for a found image on the lattice
+        air = jnp.sum(image.weights, axis=1) == 0.0
+        w_image = jnp.where(image.pair, w_wall, 0.0) * jnp.where(air[image.wall_index], 2.0, 1.0)
+        w_wall = jnp.where(image.pair, 0.0, w_wall)
+        n_wall = image.weights.shape[0]
+
+        def to_walls(x):  # [M, K] pair values -> [Nw] sums per wall particle
+            return jnp.zeros((n_wall,), x.dtype).at[image.wall_index].add(x)
+
+        def to_fluid(u):  # [Nw] -> [M]: sum_w s_wf u_w
+            return jnp.zeros((m,), u.dtype).at[image.image_idx].add(
+                image.weights * u[:, None], mode="drop")
+
+        def image_term(p):
+            mismatch = w_image * (p[:, None] - image.wall_pressure(p)[image.wall_index])
+            return 0.5 * jnp.sum(mismatch, axis=1) - 0.5 * to_fluid(to_walls(mismatch))
+
+        image_diag = 0.5 * jnp.sum(w_image, axis=1) + 0.5 * jnp.zeros((m,), w_image.dtype).at[
+            image.image_idx].add(image.weights**2 * to_walls(w_image)[:, None], mode="drop")
 
     def laplacian(p):
-        return jnp.sum(w_moving * (p[:, None] - pairs.gather(p)), axis=1)
+        lap = jnp.sum(w_moving * (p[:, None] - pairs.gather(p)), axis=1)
+        return lap if image_term is None else lap + image_term(p)
 
     def matvec(q):
         return keep * laplacian(keep * q) + dirichlet * q
 
     rhs = keep * (-(mass / density) * source + jnp.sum(w_wall * wall_jump, axis=1))
-    diag = keep**2 * jnp.sum(w_moving, axis=1) + dirichlet
+    diag = keep**2 * (jnp.sum(w_moving, axis=1) + image_diag) + dirichlet
     inv_diag = lax.stop_gradient(jnp.where(diag > 0.0, 1.0 / jnp.where(diag > 0, diag, 1.0), 1.0))
 
     q0 = lax.stop_gradient(keep * pressure_guess)

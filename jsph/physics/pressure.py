@@ -8,7 +8,21 @@
   blew up in 0.04 s), this one does not (``sum_b grad W = 0`` on a full lattice);
 * difference form (Cummins & Rudman 1999): ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab``;
 * TIC (tensile-instability control): symmetric where ``P_a >= 0``, difference where
-  ``P_a < 0`` (method.md §7), so negative pressure does not pull particles into pairs.
+  ``P_a < 0`` (method.md §7), so negative pressure does not pull particles into pairs;
+* interior difference (``Static.interior_difference``): symmetric on the free-surface
+  particles, their neighbours and the particles at a phase interface, difference
+  everywhere else. At a flat free surface (P_a = 0) the symmetric sum
+  ``sum_b P_b/(m sigma_b^2) grad W`` is exactly half of ``grad P / rho`` and the mirror
+  doubling makes it exact, while the difference form's ``1/rho_a`` carries the truncated
+  ``sigma_a`` (0.785 sigma0) and overshoots by 27 %; one row down the support is still
+  truncated and the difference form lets the row sink; at a density jump the symmetric
+  number-density form is the consistent one (Hu & Adams 2006). In the interior the
+  symmetric form's background term ``(P_a/sigma_a^2) sum_b grad W`` acts as a pairwise
+  repulsion proportional to the pressure, under which the square start lattice has a
+  negative shear stiffness at h = 1.3 dx: a tank at rest 1 m deep grows a diagonal shear
+  mode from the bed corners with an e-folding time of about 0.2 s (method.md T2; the same
+  in float32 and float64). The difference form (Cummins & Rudman 1999) has no such term
+  (zero-order consistent).
 
 Wall neighbours are hydrostatic mirrors (mass m_a, density rho_a, ``P_w = P_a + J_aw``).
 Free-surface particles (P = 0, one-sided support) have their gradient doubled by the
@@ -23,8 +37,15 @@ import jax.numpy as jnp
 from ..pairs import Pairs
 
 
-def gradient(pairs: Pairs, *, pressure, density, mass, wall_jump, tic: bool = True):
-    """``(grad P / rho)_a`` [M, 2] in m/s^2 (before free-surface doubling)."""
+def gradient(pairs: Pairs, *, pressure, density, mass, wall_jump, tic: bool = True,
+             wall_sigma=None, symmetric=None):
+    """``(grad P / rho)_a`` [M, 2] in m/s^2 (before free-surface doubling).
+
+    ``wall_sigma`` [M, K] (optional): the walls' own number density (symmetry-image walls);
+    by default a wall neighbour is a mirror of a, ``sigma_w = sigma_a``.
+    ``symmetric`` [M] bool (optional): the particles that take the symmetric form, all
+    others the difference form (``interior_difference``).
+    """
     p_a = pressure[:, None]
     p_b = pairs.gather(pressure)
     rho_a = density[:, None]
@@ -35,14 +56,17 @@ def gradient(pairs: Pairs, *, pressure, density, mass, wall_jump, tic: bool = Tr
     # number-density form: sigma = rho / m (Hu & Adams 2006)
     sigma_a = rho_a / mass[:, None]
     sigma_b = rho_b / m_b
+    sigma_w = sigma_a if wall_sigma is None else wall_sigma
     sym = (jnp.where(pairs.moving, p_a / sigma_a**2 + p_b / sigma_b**2, 0.0)
-           + jnp.where(pairs.wall, (p_a + p_w) / sigma_a**2, 0.0)) / mass[:, None]
+           + jnp.where(pairs.wall, p_a / sigma_a**2 + p_w / sigma_w**2, 0.0)) / mass[:, None]
     grad_sym = jnp.sum(sym[..., None] * pairs.grad_w, axis=1)
-    if not tic:
+    if not tic and symmetric is None:
         return grad_sym
     diff = (jnp.where(pairs.moving, m_b / rho_b * (p_b - p_a), 0.0)
-            + jnp.where(pairs.wall, mass[:, None] / rho_a * wall_jump, 0.0)) / rho_a
+            + jnp.where(pairs.wall, wall_jump / sigma_w, 0.0)) / rho_a
     grad_diff = jnp.sum(diff[..., None] * pairs.grad_w, axis=1)
+    if symmetric is not None:
+        return jnp.where(symmetric[:, None], grad_sym, grad_diff)
     return jnp.where((pressure >= 0.0)[:, None], grad_sym, grad_diff)
 
 

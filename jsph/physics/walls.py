@@ -1,16 +1,27 @@
-"""Wall treatment: hydrostatic-mirror Neumann pressure, gravity-consistent predictor, guard.
+"""Wall treatment: Neumann walls for the PPE, gravity-consistent predictor, guard.
 
-Walls are fixed particles (>= 3 layers on the fluid lattice). Method.md §1.3, option A:
-for a moving particle a and a wall neighbour w the wall pressure is the hydrostatic
-mirror ``P_w = P_a + (r_w - r_a).grad P`` with the wall-normal derivative
-``dP/dn = rho g.n`` and, along the side walls, the tangential derivative from the
-momentum equation (:func:`side_wall_support`); the PPE matrix stays symmetric (the wall term is known and moves
-to the right-hand side) and the same P_w balances gravity in the pressure gradient.
+Walls are fixed particles (>= 3 layers on the fluid lattice); the PPE matrix stays
+symmetric because every wall term is known (moved to the right-hand side).
+
+* Bed and lid: hydrostatic mirror of the fluid particle (method.md §1.3, option A),
+  ``P_w = P_a + rho_a g (y_a - y_w)`` (``dP/dn = rho g.n``); the same P_w balances
+  gravity in the pressure gradient.
+* Side walls, default ``side_walls = "image"``: symmetry planes. A fixed vertical wall
+  has ``dP/dn = rho (g.n - Du_n/Dt) = 0``, so a side-wall particle carries the fluid
+  state at its mirror image (:func:`image_values`). The extrapolating modes
+  (``"momentum"``, ``"hydrostatic"``, ``"normal"``, :func:`mirror_pressure_jump`) give the
+  wall the pressure of particle a extrapolated along the wall and a's own number density;
+  at the top corner of a tank at rest that is the truncated surface value (0.785 sigma0),
+  which made the wall push the corner particle inward (0.4 dx in 1 s, method.md T2).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import jax
 import jax.numpy as jnp
 
+from .. import kernels
 from ..pairs import Pairs
 
 
@@ -94,3 +105,89 @@ def guard(position, velocity, tank, dx):
     v = jnp.where((position[:, 1] < y_bottom + band) & (v < 0.0), 0.0, v)
     v = jnp.where((position[:, 1] > y_top - band) & (v > 0.0), 0.0, v)
     return jnp.stack([u, v], axis=-1)
+
+
+def side_wall_images(wall_position, tank):
+    """Mirror images of the side-wall particles in their wall plane, [Nw, 2] m, and the
+    side-wall mask [Nw] bool.
+
+    A wall particle at ``x_w < x_left`` (``> x_right``) and ``y_w`` inside the bed/lid
+    range has its image at ``2 x_left - x_w`` (``2 x_right - x_w``), same ``y``; bed and
+    lid particles (:func:`is_horizontal`) are not side-wall particles and keep their own
+    position (their image value is not used).
+    """
+    x_left, x_right = tank[0], tank[1]
+    x = wall_position[:, 0]
+    side = ~is_horizontal(wall_position, tank) & ((x < x_left) | (x > x_right))
+    x_image = jnp.where(x < x_left, 2.0 * x_left - x, 2.0 * x_right - x)
+    image = wall_position.at[:, 0].set(jnp.where(side, x_image, x))
+    return image, side
+
+
+IMAGE_SUPPORT = 0.95  #: support radius of the image interpolant / dx
+
+
+@dataclass(frozen=True)
+class ImageCoupling:
+    """Side-wall images in the PPE (:func:`jsph.physics.ppe.solve`).
+
+    Attributes:
+      pair: [M, K] bool, the (fluid, side-wall) pairs;
+      wall_index: [M, K] int, index of the wall particle of each pair into the wall arrays;
+      image_idx: [Nw, Ki] fluid indices near each image (pad ``>= M``);
+      weights: [Nw, Ki] normalised Shepard weights (:func:`image_weights`).
+    """
+    pair: jax.Array
+    wall_index: jax.Array
+    image_idx: jax.Array
+    weights: jax.Array
+
+    def wall_pressure(self, pressure):
+        """``P_w = sum_f s_wf P_f`` [Nw] Pa."""
+        m = pressure.shape[0]
+        return jnp.sum(self.weights * pressure[jnp.minimum(self.image_idx, m - 1)], axis=1)
+
+
+jax.tree_util.register_dataclass(
+    ImageCoupling, data_fields=["pair", "wall_index", "image_idx", "weights"], meta_fields=[])
+
+
+def image_weights(image, side, fluid_position, image_idx, dx):
+    """Normalised Shepard weights [Nw, K] of the fluid near each side-wall image, and the
+    mask [Nw] of images with fluid within ``IMAGE_SUPPORT dx`` (see :func:`image_values`).
+    Rows of images without fluid (air) and of bed/lid particles are zero."""
+    m = fluid_position.shape[0]
+    valid = image_idx < m
+    safe = jnp.where(valid, image_idx, 0)
+    r = kernels.safe_norm(image[:, None, :] - fluid_position[safe])
+    weight = jnp.where(valid, kernels.w(r, 0.5 * IMAGE_SUPPORT * dx), 0.0)
+    total = jnp.sum(weight, axis=1)
+    found = side & (total > 0)
+    weight = weight / jnp.where(total > 0, total, 1.0)[:, None]
+    return jnp.where(found[:, None], weight, 0.0), found
+
+
+def image_values(weights, found, fields, image_idx):
+    """Fluid fields at the side-wall images (symmetry-plane walls), [Nw, F], and the mask
+    [Nw] of images that have fluid within ``dx``.
+
+    A vertical wall is a symmetry plane: the momentum equation normal to a fixed
+    vertical wall gives ``dP/dn = rho (g.n - Du_n/Dt) = 0``, so the wall particle at
+    ``r_w`` carries the fluid state (pressure, number density, density) at its mirror
+    image ``r_w'`` -- the ghost-particle idea of Colagrossi & Landrini 2003 (J. Comput.
+    Phys. 191:448) applied to fixed wall particles. The value is the Shepard interpolant
+    ``sum_f q_f W(r_w' - r_f, h_i) / sum_f W`` over the fluid within ``2 h_i = 0.95 dx``
+    of the image; on the initial lattice it is exactly the state of the fluid particle at
+    the image (its lattice neighbours, at dx, are outside the support with a margin that
+    round-off cannot cross), so
+    the tank at rest is mirror-symmetric about each wall (no net wall-parallel or
+    wall-normal force from the wall beyond the fluid's own). An image with no fluid
+    within ``0.95 dx`` (above the free surface, or in a gap) is reported as not found.
+
+    Args:
+      weights, found: from :func:`image_weights`; fields [M, F];
+      image_idx [Nw, K] indices into the fluid arrays (pad ``>= M``).
+    """
+    m = fields.shape[0]
+    value = jnp.einsum("wk,wkf->wf", weights, fields[jnp.minimum(image_idx, m - 1)])
+    return jnp.where(found[:, None], value, 0.0), found
