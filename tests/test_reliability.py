@@ -277,3 +277,41 @@ def test_existing_folder_needs_force_which_replaces_only_run_files(tmp_path, jsp
     assert (out / "notes.txt").read_text() == "mine"
     assert sorted(p.name for p in (out / "vtk").iterdir()) == ["frame_0000.vtk", "frame_0001.vtk"]
     assert float(io.read_npz(out / "checkpoint.npz")["particles.time"]) == pytest.approx(0.02)
+
+
+def test_float64_without_x64_is_an_error_not_float32():
+    """Without jax_enable_x64 every float64 array silently becomes float32: asking for
+    solver.dtype = "float64" then raises instead (an earlier float64 check ran in float32)."""
+    import jax
+
+    from jsph import config, scenes
+
+    assert not jax.config.jax_enable_x64
+    cfg = config.load(ROOT / "configs" / "dam_break.toml", ['solver.dtype="float64"'])
+    with pytest.raises(config.ConfigError, match="jax_enable_x64"):
+        scenes.build(cfg)
+
+
+def test_float64_frames_are_reached_without_a_sliver_step():
+    """The last step before a frame takes the whole remainder: in float64 a remainder of
+    up to 1e-6 dt above the step limit used to be cut to the limit, leaving a ~1e-15 s
+    step whose div(u*)/dt source blew the tank at rest up at t = 1.05 s."""
+    import jax
+    import jax.numpy as jnp
+
+    from jsph import config, scenes
+    from jsph.step import time_step
+
+    with jax.enable_x64(True):
+        cfg = config.load(ROOT / "configs" / "hydrostatic.toml", ['solver.dtype="float64"'])
+        scene = scenes.build(cfg)  # at rest: the step limit is dt_max = 1e-3 s
+        t_stop = 1.05
+        for excess in (0.0, 1e-12, 1e-9, 5e-7):
+            rest = 1e-3 * (1.0 + excess)
+            p = scene.particles.replace(time=jnp.asarray(t_stop - rest, jnp.float64))
+            dt = float(time_step(p, scene.params, scene.static, jnp.asarray(t_stop)))
+            assert float(p.time) + dt == pytest.approx(t_stop, abs=1e-15), excess
+        # a remainder clearly above the limit is split into equal steps
+        p = scene.particles.replace(time=jnp.asarray(t_stop - 1.5e-3, jnp.float64))
+        dt = float(time_step(p, scene.params, scene.static, jnp.asarray(t_stop)))
+        assert dt == pytest.approx(0.75e-3, rel=1e-12)
