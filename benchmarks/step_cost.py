@@ -22,7 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def measure(overrides, n_steps, repeats):
-    scene = scenes.build(config.load(ROOT / "configs" / "dam_break.toml", overrides))
+    # a fixed-length unroll cannot re-allocate the neighbour list: give it room up front
+    scene = scenes.build(config.load(ROOT / "configs" / "dam_break.toml",
+                                     ["solver.neighbor_capacity=64", *overrides]))
     run = jax.jit(lambda p, q: rollout.unroll(scene.static, p, q, n_steps, checkpoint=False))
     t0 = time.perf_counter()
     final, records, faults = jax.block_until_ready(run(scene.particles, scene.params))
@@ -32,7 +34,8 @@ def measure(overrides, n_steps, repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(run(scene.particles, scene.params))
         times.append(time.perf_counter() - t0)
-    assert int(np.max(np.asarray(faults))) == 0, "a variant faulted"
+    word = int(np.bitwise_or.reduce(np.asarray(faults)))
+    assert word == 0, f"{overrides}: fault word {word} ({rollout.describe_fault(word)})"
     return first, statistics.median(times), float(np.mean(np.asarray(records["cg_iterations"])))
 
 
