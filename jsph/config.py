@@ -84,7 +84,7 @@ class SolverConfig:
     shifting: float = _spec(1.0, lo=0.0, hi=100.0, doc="Fickian shifting coefficient A")
     mirror_walls: bool = _spec(True, doc="hydrostatic-mirror Neumann walls")
     side_walls: str = _spec("image", choices=SIDE_WALL_MODES,
-                            doc="tangential pressure extrapolation at vertical walls")
+                            doc="vertical walls: image (symmetry plane) or a pressure extrapolation")
     wall_guard: bool = _spec(True, doc="kinematic wall guard")
     gravity_consistent_walls: bool = _spec(True, doc="walls follow the gravity predictor")
     tic_gradient: bool = _spec(True, doc="tensile-instability-control gradient")
