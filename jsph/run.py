@@ -23,7 +23,7 @@ import numpy as np
 from . import checkpoint, diagnostics, io, plotting, rollout, scenes, validation
 from . import config as config_mod
 from .config import Config
-from .state import FLUID, SEDIMENT, WALL
+from .state import SEDIMENT, WALL
 
 FRAME_WRITE_INTERVAL_S = 2.0  # rewrite frames.npz at most this often (and always at the end)
 
@@ -227,25 +227,12 @@ def _plot(out: Path, config: Config, scene, traj):
                                title=f"jsph {scene.name}, c = {float(scene.params.c):g}: "
                                      "sediment (brown) and water (blue)")
         if traj.series:
-            t = np.r_[0.0, traj.series["time"]]
-            first = _first_frame_fronts(frames, scene)
+            s = traj.series
             plotting.curves(
-                [(t, np.r_[first[0], traj.series["front"]]),
-                 (t, np.r_[first[1], traj.series["sediment_front"]]),
-                 (t, np.r_[first[2], traj.series["sediment_centroid_x"]])],
+                [(s["time"], s["front"]), (s["time"], s["sediment_front"]),
+                 (s["time"], s["sediment_centroid_x"])],
                 ["water front", "sediment front", "sediment centroid x"],
                 "t [s]", "x [m]", out / "sediment.png")
-
-
-def _first_frame_fronts(frames, scene):
-    """Water front, sediment front (``diagnostics.front_position``: outermost particle +
-    dx/2) and sediment centroid x at the first frame, m (the series start after step 1)."""
-    kind = np.asarray(frames["kind"])
-    x = np.asarray(frames["position"][0])[:, 0]
-    half = 0.5 * scene.geometry.dx
-    water, sediment = kind == FLUID, kind == SEDIMENT
-    water_front = float(x[water].max()) + half if water.any() else float("nan")
-    return water_front, float(x[sediment].max()) + half, float(x[sediment].mean())
 
 
 def validation_rows(scene, frames: dict, series: dict) -> list[dict]:

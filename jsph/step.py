@@ -116,7 +116,8 @@ def time_step(particles: Particles, params: Params, static: Static, t_stop=jnp.i
     return jnp.where(finite, safe_rest / n_left, jnp.minimum(dt, rest))
 
 
-IMAGE_CUTOFF = 1.25  #: side-wall image search radius / dx (the interpolant's support is dx)
+IMAGE_CUTOFF = 1.25  #: side-wall image search radius / dx (interpolant support 0.95 dx; the
+#: list is built at r^n and used at r*, so the margin covers the predictor's move)
 
 
 def make_step(static: Static):

@@ -1,7 +1,8 @@
 """Wall treatment: Neumann walls for the PPE, gravity-consistent predictor, guard.
 
 Walls are fixed particles (>= 3 layers on the fluid lattice); the PPE matrix stays
-symmetric because every wall term is known (moved to the right-hand side).
+symmetric: the bed/lid term is a known jump (right-hand side), the side-wall term an
+implicit coupling in symmetric least-squares form (:func:`jsph.physics.ppe.solve`).
 
 * Bed and lid: hydrostatic mirror of the fluid particle (method.md §1.3, option A),
   ``P_w = P_a + rho_a g (y_a - y_w)`` (``dP/dn = rho g.n``); the same P_w balances
@@ -169,7 +170,7 @@ def image_weights(image, side, fluid_position, image_idx, dx):
 
 def image_values(weights, found, fields, image_idx):
     """Fluid fields at the side-wall images (symmetry-plane walls), [Nw, F], and the mask
-    [Nw] of images that have fluid within ``dx``.
+    [Nw] of images that have fluid within ``IMAGE_SUPPORT dx`` (``found``, passed through).
 
     A vertical wall is a symmetry plane: the momentum equation normal to a fixed
     vertical wall gives ``dP/dn = rho (g.n - Du_n/Dt) = 0``, so the wall particle at
