@@ -131,9 +131,11 @@ def make_step(static: Static):
     dx = static.dx
     image_walls = static.mirror_walls and static.side_walls == "image"
     if image_walls:
-        image_grid = make_grid(static.domain_lo, static.domain_hi, dx)
+        image_grid = make_grid(static.domain_lo, static.domain_hi, IMAGE_CUTOFF * dx)
         image_capacity = max(8, static.capacity // 5)
         image_cell_capacity = max(8, static.cell_capacity // 2)
+        # side-wall pairs per fluid particle: 8 on the lattice at h = 1.3 dx
+        image_side_capacity = max(16, static.capacity // 3)
 
     def step_fn(particles: Particles, neighbors: NeighborList, params: Params, t_stop=jnp.inf):
         dtype = particles.position.dtype
@@ -216,8 +218,9 @@ def make_step(static: Static):
             # fluid at the image (known: they do not depend on P)
             side_pair = pairs_s.wall & ~horizontal_pair
             weights, found = walls.image_weights(images, side, r_star, image_idx, dx)
-            coupling = walls.ImageCoupling(pair=side_pair, wall_index=wall_index,
-                                           image_idx=image_idx, weights=weights)
+            coupling, transpose_overflow = walls.image_coupling(
+                side_pair, wall_index, image_idx, weights, side_capacity=image_side_capacity)
+            image_overflow = image_overflow | transpose_overflow
             state, _ = walls.image_values(weights, found,
                                           jnp.stack([sigma_star, rho_star], axis=-1), image_idx)
             known = side_pair & found[wall_index]

@@ -183,8 +183,9 @@ def test_ppe_with_image_side_walls_is_spd_and_matches_the_dense_solve(dtype, jit
         weights, found = walls.image_weights(image, side, jnp.asarray(fluid, dt), image_idx, DX)
         wall_index = jnp.clip(jnp.asarray(idx) - m, 0, len(wall) - 1)
         side_pair = np.asarray(pr.wall) & np.asarray(side)[np.asarray(wall_index)]
-        coupling = walls.ImageCoupling(pair=jnp.asarray(side_pair), wall_index=wall_index,
-                                       image_idx=image_idx, weights=weights)
+        coupling, overflow = walls.image_coupling(
+            jnp.asarray(side_pair), wall_index, image_idx, weights, side_capacity=16)
+        assert not bool(overflow)
         # the wall's volume and density are the image's (as in the step), so w_aw = w_jw'
         sigma = rho / mass
         state, _ = walls.image_values(weights, found, jnp.stack([sigma, rho], -1), image_idx)

@@ -168,23 +168,15 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
         # an image without fluid (air, P_w = 0) has no reciprocal pair: count it twice so its
         # row term is w_aw (P_a - 0), as for a found image on the lattice
         air = jnp.sum(image.weights, axis=1) == 0.0
-        w_image = jnp.where(image.pair, w_wall, 0.0) * jnp.where(air[image.wall_index], 2.0, 1.0)
+        w_side = image.compact(w_wall) * jnp.where(air[image.side_wall], 2.0, 1.0)  # [M, Cs]
         w_wall = jnp.where(image.pair, 0.0, w_wall)
-        n_wall = image.weights.shape[0]
-
-        def to_walls(x):  # [M, K] pair values -> [Nw] sums per wall particle
-            return jnp.zeros((n_wall,), x.dtype).at[image.wall_index].add(x)
-
-        def to_fluid(u):  # [Nw] -> [M]: sum_w s_wf u_w
-            return jnp.zeros((m,), u.dtype).at[image.image_idx].add(
-                image.weights * u[:, None], mode="drop")
 
         def image_term(p):
-            mismatch = w_image * (p[:, None] - image.wall_pressure(p)[image.wall_index])
-            return 0.5 * jnp.sum(mismatch, axis=1) - 0.5 * to_fluid(to_walls(mismatch))
+            mismatch = w_side * (p[:, None] - image.wall_pressure(p)[image.side_wall])
+            return 0.5 * jnp.sum(mismatch, axis=1) - 0.5 * image.to_fluid(image.to_walls(mismatch))
 
-        image_diag = 0.5 * jnp.sum(w_image, axis=1) + 0.5 * jnp.zeros((m,), w_image.dtype).at[
-            image.image_idx].add(image.weights**2 * to_walls(w_image)[:, None], mode="drop")
+        image_diag = 0.5 * jnp.sum(w_side, axis=1) + 0.5 * image.to_fluid(
+            image.to_walls(w_side), power=2)
 
     def laplacian(p):
         lap = jnp.sum(w_moving * (p[:, None] - pairs.gather(p)), axis=1)

@@ -130,27 +130,76 @@ IMAGE_SUPPORT = 0.95  #: support radius of the image interpolant / dx
 
 @dataclass(frozen=True)
 class ImageCoupling:
-    """Side-wall images in the PPE (:func:`jsph.physics.ppe.solve`).
+    """Side-wall images in the PPE (:func:`jsph.physics.ppe.solve`); build with
+    :func:`image_coupling`.
 
     Attributes:
       pair: [M, K] bool, the (fluid, side-wall) pairs;
-      wall_index: [M, K] int, index of the wall particle of each pair into the wall arrays;
       image_idx: [Nw, Ki] fluid indices near each image (pad ``>= M``);
-      weights: [Nw, Ki] normalised Shepard weights (:func:`image_weights`).
+      weights: [Nw, Ki] normalised Shepard weights (:func:`image_weights`);
+      side_slot: [M, Cs] the slots k of row a's side pairs (pad K): the compact pair list;
+      side_wall: [M, Cs] the wall particle of each compact pair (pad: any, weight 0).
+
+    The maps applied in every CG iteration work on the compact list: the [M, K] pair
+    arrays are mostly not side pairs (391 of 41 000 at the dam-break start), and a
+    scatter-add over all of them there cost 2.3x the step on CPU.
     """
     pair: jax.Array
-    wall_index: jax.Array
     image_idx: jax.Array
     weights: jax.Array
+    side_slot: jax.Array
+    side_wall: jax.Array
 
     def wall_pressure(self, pressure):
         """``P_w = sum_f s_wf P_f`` [Nw] Pa."""
         m = pressure.shape[0]
         return jnp.sum(self.weights * pressure[jnp.minimum(self.image_idx, m - 1)], axis=1)
 
+    def compact(self, values):
+        """Pair values [M, K] on the compact side-pair list, [M, Cs] (pad 0)."""
+        k = values.shape[1]
+        picked = jnp.take_along_axis(values, jnp.minimum(self.side_slot, k - 1), axis=1)
+        return jnp.where(self.side_slot < k, picked, 0.0)
+
+    def to_walls(self, values):
+        """Sum of compact pair values [M, Cs] (pad 0) over each wall particle's pairs, [Nw]."""
+        n_wall = self.weights.shape[0]
+        return jnp.zeros((n_wall,), values.dtype).at[self.side_wall].add(values)
+
+    def to_fluid(self, values, power: int = 1):
+        """``sum_w s_wf^power u_w`` [M] of wall values ``u`` [Nw]; ``power = 1`` is the
+        transpose of :meth:`wall_pressure`."""
+        m = self.pair.shape[0]
+        return jnp.zeros((m,), values.dtype).at[self.image_idx].add(
+            self.weights**power * values[:, None], mode="drop")
+
 
 jax.tree_util.register_dataclass(
-    ImageCoupling, data_fields=["pair", "wall_index", "image_idx", "weights"], meta_fields=[])
+    ImageCoupling, data_fields=["pair", "image_idx", "weights", "side_slot", "side_wall"],
+    meta_fields=[])
+
+
+def image_coupling(pair, wall_index, image_idx, weights, *, side_capacity: int):
+    """Assemble :class:`ImageCoupling` once per step, and its overflow flag [] bool.
+
+    Args:
+      pair [M, K] bool: the (fluid, side-wall) pairs; wall_index [M, K]: the wall particle
+        of each pair; image_idx [Nw, Ki], weights [Nw, Ki]: see :class:`ImageCoupling`;
+      side_capacity: side pairs listed per fluid particle (Cs).
+    The flag is set when a fluid particle has more than Cs side pairs (reported as a
+    neighbour-list overflow: nothing is dropped silently).
+    """
+    m, k = pair.shape
+    rank = jnp.where(pair, jnp.cumsum(pair, axis=1) - 1, side_capacity)
+    rows = jnp.broadcast_to(jnp.arange(m)[:, None], pair.shape)
+    slots = jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[None, :], pair.shape)
+    side_slot = jnp.full((m, side_capacity), k, jnp.int32).at[rows, rank].set(slots, mode="drop")
+    overflow = jnp.max(jnp.sum(pair, axis=1), initial=0) > side_capacity
+    side_wall = jnp.where(
+        side_slot < k, jnp.take_along_axis(wall_index, jnp.minimum(side_slot, k - 1), axis=1), 0)
+    coupling = ImageCoupling(pair=pair, image_idx=image_idx, weights=weights,
+                             side_slot=side_slot, side_wall=side_wall)
+    return coupling, overflow
 
 
 def image_weights(image, side, fluid_position, image_idx, dx):
