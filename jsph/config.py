@@ -88,7 +88,7 @@ class SolverConfig:
     wall_guard: bool = _spec(True, doc="kinematic wall guard")
     gravity_consistent_walls: bool = _spec(True, doc="walls follow the gravity predictor")
     tic_gradient: bool = _spec(True, doc="tensile-instability-control gradient")
-    interior_difference: bool = _spec(True, doc="difference-form gradient except at the free surface and phase interfaces")
+    interior_difference: bool = _spec(True, doc="difference-form gradient except at the free surface, phase interfaces and walls")
     cluster_dirichlet: bool = _spec(True, doc="free-floating clusters get P = 0")
     surface_doubling: bool = _spec(True, doc="mirror doubling of the surface gradient")
     surface_geometry_check: bool = _spec(True, doc="flag free surface only where the support is geometrically open")

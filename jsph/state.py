@@ -149,7 +149,8 @@ class Static:
         div u* are evaluated (method.md §7).
       tic_gradient: tensile-instability control pressure gradient.
       interior_difference: symmetric pressure gradient on the free surface, its
-        neighbours and phase interfaces, difference form elsewhere
+        neighbours, phase interfaces and particles with a wall neighbour, difference
+        form elsewhere
         (:func:`jsph.physics.pressure.gradient`).
       cluster_dirichlet: free-floating clusters without a free-surface node get P = 0.
       surface_doubling: mirror-particle doubling of the free-surface gradient (eqs. 10-11).

@@ -240,13 +240,17 @@ def make_step(static: Static):
         symmetric_rows = None
         if static.interior_difference:
             # symmetric form on the free surface and its neighbours (truncated support, where
-            # the difference form underestimates grad P and the surface rows sink) and at
-            # phase interfaces (where it is the multi-phase-consistent form); difference
-            # elsewhere
+            # the difference form underestimates grad P and the surface rows sink), at phase
+            # interfaces (where it is the multi-phase-consistent form) and next to walls
+            # (a wall whose pressure is the particle's own -- image or hydrostatic mirror --
+            # exerts no difference-form force at any distance, so only the PPE source resists
+            # the approach; the symmetric form's (P_a + P_w) term is the contact repulsion,
+            # without it the bed-corner particle of the tank at rest drifts, method.md T2);
+            # difference form in the bulk
             interface = jnp.any(pairs_s.moving & (pairs_s.gather(mass) != mass[:, None]), axis=1)
             surface_row = dirichlet > 0.5
             surface_row = surface_row | jnp.any(pairs_s.moving & surface_row[pairs_s.b], axis=1)
-            symmetric_rows = surface_row | interface
+            symmetric_rows = surface_row | interface | jnp.any(pairs_s.wall, axis=1)
         grad_p = pressure.gradient(pairs_s, pressure=p_new, density=rho_star, mass=mass,
                                    wall_jump=jump, tic=static.tic_gradient, wall_sigma=wall_sigma,
                                    symmetric=symmetric_rows)

@@ -112,12 +112,9 @@ def test_two_phase_stratified_tank_at_rest(stratified_run):
 
 @pytest.mark.slow
 @pytest.mark.ci
-@pytest.mark.xfail(strict=True, reason=(
-    "T7 speed: max |u| after 0.5 s is 1.07e-3 sqrt(gH) (target 1e-3), at t = 2 s, from the "
-    "same slowly growing bed-corner mode as the single-phase tank (README, 'Tank at rest'); "
-    "it was 3.5e-3 before the image side walls. Displacement 0.08 dx, interface spread 0.014 dx."))
 def test_two_phase_stratified_tank_speed(stratified_run):
-    """T7: max |u| < 1e-3 sqrt(gH) after 0.5 s."""
+    """T7: max |u| < 1e-3 sqrt(gH) after 0.5 s (measured 4.5e-4; it was 1.07e-3 while the
+    particles next to the walls took the difference-form gradient, README 'Tank at rest')."""
     scene, final, traj = stratified_run
     rows = {r["quantity"]: r for r in run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)}
     assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET

@@ -72,12 +72,10 @@ def test_hydrostatic_tank_particles_stay_in_place(tank_at_rest):
 
 @pytest.mark.slow
 @pytest.mark.ci
-@pytest.mark.xfail(strict=True, reason=(
-    "T2 speed: max |u| after 0.5 s is 1.07e-3 sqrt(gH) (target 1e-3), reached at t = 2 s by a "
-    "slowly growing mode of the bed-corner particle (2e-4 at 0.8 s, 5.6e-4 at 1.6 s); it was "
-    "4.9e-3 before the image side walls and the interior difference gradient. README."))
 def test_hydrostatic_tank_speed(tank_at_rest):
-    """T2 (method.md): max |u| < 1e-3 sqrt(gH) after 0.5 s."""
+    """T2 (method.md): max |u| < 1e-3 sqrt(gH) after 0.5 s (measured 2.5e-4; 1.07e-3 while the
+    particles next to the walls took the difference-form gradient: the bed-corner particle
+    drifted towards the side wall, README 'Tank at rest')."""
     scene, _, traj, rows = tank_at_rest
     assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET
 
@@ -87,8 +85,8 @@ def test_hydrostatic_tank_speed(tank_at_rest):
 @pytest.mark.xfail(strict=True, reason=(
     "T2 wall distance: the lattice starts with the first fluid row exactly 0.5 dx from each "
     "wall plane, so any motion towards a wall breaks 'no particle closer than 0.5 dx'; the "
-    "closest came to 0.44 dx (the bed-corner particle, 0.06 dx of motion, within the 0.1 dx "
-    "displacement target). README."))
+    "closest came to 0.49 dx (0.01 dx of motion; largest displacement 0.04 dx, within the "
+    "0.1 dx target). README."))
 def test_hydrostatic_tank_wall_distance(tank_at_rest):
     """T2: no fluid particle closer than 0.5 dx to a wall plane."""
     scene, _, traj, _ = tank_at_rest

@@ -10,8 +10,8 @@
 * TIC (tensile-instability control): symmetric where ``P_a >= 0``, difference where
   ``P_a < 0`` (method.md §7), so negative pressure does not pull particles into pairs;
 * interior difference (``Static.interior_difference``): symmetric on the free-surface
-  particles, their neighbours and the particles at a phase interface, difference
-  everywhere else. At a flat free surface (P_a = 0) the symmetric sum
+  particles, their neighbours, the particles at a phase interface and those with a wall
+  neighbour, difference everywhere else. At a flat free surface (P_a = 0) the symmetric sum
   ``sum_b P_b/(m sigma_b^2) grad W`` is exactly half of ``grad P / rho`` and the mirror
   doubling makes it exact, while the difference form's ``1/rho_a`` carries the truncated
   ``sigma_a`` (0.785 sigma0) and overshoots by 27 %; one row down the support is still
@@ -22,7 +22,12 @@
   negative shear stiffness at h = 1.3 dx: a tank at rest 1 m deep grows a diagonal shear
   mode from the bed corners with an e-folding time of about 0.2 s (method.md T2; the same
   in float32 and float64). The difference form (Cummins & Rudman 1999) has no such term
-  (zero-order consistent).
+  (zero-order consistent). Next to a wall, though, the difference form has no contact
+  force: an image or mirror wall carries the particle's own pressure (plus the
+  hydrostatic jump), so ``P_w - P_a`` does not grow as the particle approaches and only
+  the PPE's density source resists it -- the bed-corner particle of the tank at rest
+  drifted towards the side wall in a slowly growing mode (1.07e-3 sqrt(gH) by 2 s). The
+  symmetric form's ``(P_a + P_w)`` wall term is that contact repulsion (9e-5 sqrt(gH)).
 
 Wall neighbours are hydrostatic mirrors (mass m_a, density rho_a, ``P_w = P_a + J_aw``).
 Free-surface particles (P = 0, one-sided support) have their gradient doubled by the
