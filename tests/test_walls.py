@@ -66,7 +66,7 @@ def test_image_values_are_the_mirrored_fluid_state_and_air_above_the_surface():
     fields = rng.uniform(1.0, 2.0, (len(fluid), 3))
     idx = jnp.asarray(_image_idx(np.asarray(image), fluid))
     weights, found = walls.image_weights(image, side, jnp.asarray(fluid), idx, DX)
-    value, found = walls.image_values(weights, found, jnp.asarray(fields), idx)
+    value = walls.image_values(weights, found, jnp.asarray(fields), idx)
     value, found, image = np.asarray(value), np.asarray(found), np.asarray(image)
     wet = np.asarray(side) & (np.asarray(wall)[:, 1] < 0.06)
     np.testing.assert_array_equal(found, wet)
@@ -86,7 +86,7 @@ def test_image_values_reproduce_a_constant_on_a_disordered_block():
     y = fluid[:, 1:2]
     fields = np.concatenate([np.full_like(y, 7.5), y], axis=1)
     weights, found = walls.image_weights(image, side, jnp.asarray(fluid), jnp.asarray(idx), DX)
-    value, found = walls.image_values(weights, found, jnp.asarray(fields), jnp.asarray(idx))
+    value = walls.image_values(weights, found, jnp.asarray(fields), jnp.asarray(idx))
     value, found = np.asarray(value), np.asarray(found)
     assert found.sum() >= 30
     np.testing.assert_allclose(value[found, 0], 7.5, rtol=1e-6)
@@ -186,9 +186,15 @@ def test_ppe_with_image_side_walls_is_spd_and_matches_the_dense_solve(dtype, jit
         coupling, overflow = walls.image_coupling(
             jnp.asarray(side_pair), wall_index, image_idx, weights, side_capacity=16)
         assert not bool(overflow)
+        # the compact list is exact at its capacity and flags one pair more (never drops)
+        most = int(np.sum(side_pair, axis=1).max())
+        assert not bool(walls.image_coupling(jnp.asarray(side_pair), wall_index, image_idx,
+                                             weights, side_capacity=most)[1])
+        assert bool(walls.image_coupling(jnp.asarray(side_pair), wall_index, image_idx,
+                                         weights, side_capacity=most - 1)[1])
         # the wall's volume and density are the image's (as in the step), so w_aw = w_jw'
         sigma = rho / mass
-        state, _ = walls.image_values(weights, found, jnp.stack([sigma, rho], -1), image_idx)
+        state = walls.image_values(weights, found, jnp.stack([sigma, rho], -1), image_idx)
         known = jnp.asarray(side_pair) & found[wall_index]
         wall_volume = jnp.where(known, 1.0 / state[wall_index, 0], (1.0 / sigma)[:, None])
         wall_rho = jnp.where(known, state[wall_index, 1], rho[:, None])

@@ -218,8 +218,8 @@ def image_weights(image, side, fluid_position, image_idx, dx):
 
 
 def image_values(weights, found, fields, image_idx):
-    """Fluid fields at the side-wall images (symmetry-plane walls), [Nw, F], and the mask
-    [Nw] of images that have fluid within ``IMAGE_SUPPORT dx`` (``found``, passed through).
+    """Fluid fields at the side-wall images (symmetry-plane walls), [Nw, F] (zero where
+    ``found`` [Nw], the images with fluid within ``IMAGE_SUPPORT dx``, is false).
 
     A vertical wall is a symmetry plane: the momentum equation normal to a fixed
     vertical wall gives ``dP/dn = rho (g.n - Du_n/Dt) = 0``, so the wall particle at
@@ -240,4 +240,4 @@ def image_values(weights, found, fields, image_idx):
     """
     m = fields.shape[0]
     value = jnp.einsum("wk,wkf->wf", weights, fields[jnp.minimum(image_idx, m - 1)])
-    return jnp.where(found[:, None], value, 0.0), found
+    return jnp.where(found[:, None], value, 0.0)
