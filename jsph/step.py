@@ -245,16 +245,13 @@ def make_step(static: Static):
             # (a wall whose pressure is the particle's own -- image or hydrostatic mirror --
             # exerts no difference-form force at any distance, so only the PPE source resists
             # the approach; the symmetric form's (P_a + P_w) term is the contact repulsion,
-            # without it the bed-corner particle of the tank at rest drifts, method.md T2;
-            # with the TIC sign rule there: at P_a < 0 the symmetric wall term pulls the
-            # particle into the wall -- the 2 s dam break had a particle jump half the skin in
-            # one step at t = 1.02 s -- so a wall row at negative pressure takes the
-            # difference form); difference form in the bulk
+            # without it the bed-corner particle of the tank at rest drifts, method.md T2);
+            # difference form in the bulk. With the TIC sign rule on (pressure.gradient) every
+            # row at P_a < 0 takes the difference form.
             interface = jnp.any(pairs_s.moving & (pairs_s.gather(mass) != mass[:, None]), axis=1)
             surface_row = dirichlet > 0.5
             surface_row = surface_row | jnp.any(pairs_s.moving & surface_row[pairs_s.b], axis=1)
-            wall_row = jnp.any(pairs_s.wall, axis=1) & (p_new >= 0.0)
-            symmetric_rows = surface_row | interface | wall_row
+            symmetric_rows = surface_row | interface | jnp.any(pairs_s.wall, axis=1)
         grad_p = pressure.gradient(pairs_s, pressure=p_new, density=rho_star, mass=mass,
                                    wall_jump=jump, tic=static.tic_gradient, wall_sigma=wall_sigma,
                                    symmetric=symmetric_rows)

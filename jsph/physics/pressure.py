@@ -11,7 +11,8 @@
   ``P_a < 0`` (method.md §7), so negative pressure does not pull particles into pairs;
 * interior difference (``Static.interior_difference``): symmetric on the free-surface
   particles, their neighbours, the particles at a phase interface and those with a wall
-  neighbour at ``P_a >= 0``, difference everywhere else. At a flat free surface (P_a = 0) the symmetric sum
+  neighbour, difference everywhere else (and, with TIC, wherever ``P_a < 0``). At a flat
+  free surface (P_a = 0) the symmetric sum
   ``sum_b P_b/(m sigma_b^2) grad W`` is exactly half of ``grad P / rho`` and the mirror
   doubling makes it exact, while the difference form's ``1/rho_a`` carries the truncated
   ``sigma_a`` (0.785 sigma0) and overshoots by 27 %; one row down the support is still
@@ -48,8 +49,12 @@ def gradient(pairs: Pairs, *, pressure, density, mass, wall_jump, tic: bool = Tr
 
     ``wall_sigma`` [M, K] (optional): the walls' own number density (symmetry-image walls);
     by default a wall neighbour is a mirror of a, ``sigma_w = sigma_a``.
-    ``symmetric`` [M] bool (optional): the particles that take the symmetric form, all
-    others the difference form (``interior_difference``; it replaces the TIC sign rule).
+    ``symmetric`` [M] bool (optional): the particles that may take the symmetric form, all
+    others the difference form (``interior_difference``); with ``tic`` a particle at
+    negative pressure takes the difference form in either case. (Without the sign rule on
+    these rows, a symmetric row with ``P_a + P_b < 0`` pulls its neighbours in: the 2 s dam
+    break had a particle jump half the neighbour skin in one step at t = 1.02 s with it
+    off everywhere, the c = 1.5 sediment dam break at 0.6 s with it on the wall rows only.)
     """
     p_a = pressure[:, None]
     p_b = pairs.gather(pressure)
@@ -70,9 +75,10 @@ def gradient(pairs: Pairs, *, pressure, density, mass, wall_jump, tic: bool = Tr
     diff = (jnp.where(pairs.moving, m_b / rho_b * (p_b - p_a), 0.0)
             + jnp.where(pairs.wall, wall_jump / sigma_w, 0.0)) / rho_a
     grad_diff = jnp.sum(diff[..., None] * pairs.grad_w, axis=1)
-    if symmetric is not None:
-        return jnp.where(symmetric[:, None], grad_sym, grad_diff)
-    return jnp.where((pressure >= 0.0)[:, None], grad_sym, grad_diff)
+    use_sym = jnp.ones_like(pressure, dtype=bool) if symmetric is None else symmetric
+    if tic:
+        use_sym = use_sym & (pressure >= 0.0)
+    return jnp.where(use_sym[:, None], grad_sym, grad_diff)
 
 
 def surface_doubling(surface, sigma, sigma0):
