@@ -166,8 +166,8 @@ def test_dam_break_matches_martin_moyce_after_the_gate_lag(dam_break_run):
 @pytest.mark.slow
 @pytest.mark.ci
 @pytest.mark.xfail(strict=True, reason=(
-    "raw front vs Table 2 at dx = 0.008 is 7.2 % mean / 12.9 % max (targets 7 % / 10 %): the "
-    "simulated front leads the experiment's gate-removal lag; dT = 0.15 brings it to 1.7 %. README."))
+    "raw front vs Table 2 at dx = 0.008 is 7.3 % mean / 12.9 % max (targets 7 % / 10 %): the "
+    "simulated front leads the experiment's gate-removal lag; dT = 0.15 brings it to 1.6 %. README."))
 def test_dam_break_raw_front_targets(dam_break_run):
     rows = [r for r in dam_break_run[2] if r["quantity"] == "front Z (raw)"
             and r["dataset"] == "martin_moyce_table2"]
@@ -214,8 +214,8 @@ def test_summary_has_the_run_diagnostics(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "dx = 0.004: raw front 10.5 % / 16.1 % (targets 7 % / 10 %; 2.7 % after dT = 0.15, target "
-    "3 %, met), and the front differs from dx = 0.008 by 3.4 % (target 3 %; 5.4 % between 0.016 "
+    "dx = 0.004: raw front 11.0 % / 16.1 % (targets 7 % / 10 %; 3.1 % after dT = 0.15, target "
+    "3 %), and the front differs from dx = 0.008 by 4.4 % (target 3 %; 6.1 % between 0.016 "
     "and 0.008, so the difference shrinks). Refinement moves the front further ahead of the "
     "experiment. README."))
 def test_dam_break_dx_0004_front_and_convergence():
