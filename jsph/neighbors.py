@@ -75,6 +75,17 @@ def make_grid(domain_lo, domain_hi, cutoff) -> Grid:
     return Grid(lo=tuple(float(v) for v in domain_lo), cell=float(cell), shape=(nx, ny))
 
 
+def compact_rows(mask, values, capacity: int, pad: int):
+    """Per row, the ``values`` [R, L] int where ``mask`` [R, L] is set, in order, packed into
+    [R, capacity] (rest ``pad``), and the true counts [R] int32 (a count above ``capacity``
+    means entries were left out: the caller reports it as an overflow)."""
+    count = jnp.sum(mask, axis=1).astype(jnp.int32)
+    slot = jnp.where(mask, jnp.cumsum(mask, axis=1) - 1, capacity)  # out of range: dropped
+    rows = jnp.broadcast_to(jnp.arange(mask.shape[0])[:, None], mask.shape)
+    packed = jnp.full((mask.shape[0], capacity), pad, dtype=jnp.int32)
+    return packed.at[rows, slot].set(values.astype(jnp.int32), mode="drop"), count
+
+
 def build(position, *, n_rows: int, cutoff: float, grid: Grid, capacity: int,
           cell_capacity: int) -> NeighborList:
     """Build the neighbour list of the first ``n_rows`` particles (pure, jit-able).
@@ -113,12 +124,7 @@ def build(position, *, n_rows: int, cutoff: float, grid: Grid, capacity: int,
     self_index = jnp.arange(n_rows, dtype=jnp.int32)[:, None]
     mask = (cand < n) & (cand != self_index) & (r2 < cutoff * cutoff)
 
-    count = jnp.sum(mask, axis=1).astype(jnp.int32)
-    slot = jnp.cumsum(mask, axis=1) - 1
-    slot = jnp.where(mask, slot, capacity)  # out-of-range slots are dropped
-    rows = jnp.broadcast_to(self_index, cand.shape)
-    idx = jnp.full((n_rows, capacity), n, dtype=jnp.int32)
-    idx = idx.at[rows, slot].set(cand, mode="drop")
+    idx, count = compact_rows(mask, cand, capacity, pad=n)
     return NeighborList(
         idx=idx, count=count, reference_position=position,
         capacity_overflow=jnp.max(count) > capacity, cell_overflow=cell_overflow,

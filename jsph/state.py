@@ -149,9 +149,8 @@ class Static:
         div u* are evaluated (method.md §7).
       tic_gradient: tensile-instability control pressure gradient.
       interior_difference: symmetric pressure gradient on the free surface, its
-        neighbours, phase interfaces and particles with a wall neighbour (at P >= 0 with TIC), difference
-        form elsewhere
-        (:func:`jsph.physics.pressure.gradient`).
+        neighbours, phase interfaces and particles with a wall neighbour (with TIC only
+        at P >= 0), difference form elsewhere (:func:`jsph.physics.pressure.gradient`).
       cluster_dirichlet: free-floating clusters without a free-surface node get P = 0.
       surface_doubling: mirror-particle doubling of the free-surface gradient (eqs. 10-11).
       surface_geometry_check: a particle below the density threshold is flagged free

@@ -222,7 +222,7 @@ def make_step(static: Static):
                 side_pair, wall_index, image_idx, weights, side_capacity=image_side_capacity)
             image_overflow = image_overflow | transpose_overflow
             state = walls.image_values(weights, found,
-                                          jnp.stack([sigma_star, rho_star], axis=-1), image_idx)
+                                       jnp.stack([sigma_star, rho_star], axis=-1), image_idx)
             known = side_pair & found[wall_index]
             wall_sigma = jnp.where(known, state[wall_index, 0], sigma_star[:, None])
             wall_rho = jnp.where(known, state[wall_index, 1], rho_star[:, None])

@@ -291,4 +291,3 @@ def test_estimate_capacity():
     assert cap >= 1.4 * k_max and cap < 1.4 * k_max + 8
     assert math.isclose(neighbors.estimate_capacity(pos, n_rows=len(pos), cutoff=cutoff,
                                                     margin=1.0, multiple=1), k_max)
-

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from .. import kernels
+from .. import kernels, neighbors
 from ..pairs import Pairs
 
 
@@ -189,12 +189,10 @@ def image_coupling(pair, wall_index, image_idx, weights, *, side_capacity: int):
     The flag is set when a fluid particle has more than Cs side pairs (reported as a
     neighbour-list overflow: nothing is dropped silently).
     """
-    m, k = pair.shape
-    rank = jnp.where(pair, jnp.cumsum(pair, axis=1) - 1, side_capacity)
-    rows = jnp.broadcast_to(jnp.arange(m)[:, None], pair.shape)
+    k = pair.shape[1]
     slots = jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[None, :], pair.shape)
-    side_slot = jnp.full((m, side_capacity), k, jnp.int32).at[rows, rank].set(slots, mode="drop")
-    overflow = jnp.max(jnp.sum(pair, axis=1), initial=0) > side_capacity
+    side_slot, count = neighbors.compact_rows(pair, slots, side_capacity, pad=k)
+    overflow = jnp.max(count, initial=0) > side_capacity
     side_wall = jnp.where(
         side_slot < k, jnp.take_along_axis(wall_index, jnp.minimum(side_slot, k - 1), axis=1), 0)
     coupling = ImageCoupling(pair=pair, image_idx=image_idx, weights=weights,
