@@ -8,7 +8,8 @@ T <= 4.7 and tau <= 3.3). For every run it measures the front error against Tabl
 (T in [0.8, 3], raw and after one time shift dT), the residual-column-height error against
 Table 6 (tau <= 3), the volume drift and the energy. dT is fitted once, on the dx = 0.008
 run, and applied unchanged at every resolution. Writes ``OUT/validation_ladder.json``,
-``OUT/validation_ladder.md`` and ``OUT/validation_front.png``, and replaces the table
+``OUT/validation_ladder.md``, ``OUT/validation_ladder_fronts.npz`` (the curves) and
+``OUT/validation_front.png``, and replaces the table
 between ``<!-- ladder:start -->`` and ``<!-- ladder:end -->`` in the README.
 """
 from __future__ import annotations
@@ -85,14 +86,18 @@ def main():
                                  fit["a"], out / "validation_front.png",
                                  labels=[f"jsph dx = {r['dx']:g} m" for r in rows])
     md = table(rows, shift)
-    conv = "; ".join(f"dx {r['dx']:g} vs {2 * r['dx']:g}: {100 * r['front_difference_to_coarser']:.1f} %"
-                     for r in rows if "front_difference_to_coarser" in r)
+    conv = "; ".join(f"dx {fine['dx']:g} vs {coarse['dx']:g}: "
+                     f"{100 * fine['front_difference_to_coarser']:.1f} %"
+                     for coarse, fine in zip(rows, rows[1:]))
     md += (f"\nTime shift dT = {shift:g} (T units) fitted at dx = {FIT_DX}. Front convergence "
            f"(max |dZ|/Z over T in [0, 3]): {conv}. Produced by `benchmarks/resolution_ladder.py` "
            f"(t_end = {args.t_end} s, {platform.processor() or platform.machine()}, float32).\n")
     (out / "validation_ladder.md").write_text(md)
     keep = [{k: v for k, v in r.items() if k not in ("t", "front", "column_height")} for r in rows]
     (out / "validation_ladder.json").write_text(json.dumps(dict(time_shift_T=shift, runs=keep), indent=2))
+    # the curves themselves (per-step time, front, column height, all in m and s), for re-analysis
+    np.savez(out / "validation_ladder_fronts.npz",
+             **{f"{k}_{r['dx']:g}": r[k] for r in rows for k in ("t", "front", "column_height")})
     readme = Path(args.readme)
     text = readme.read_text() if readme.is_file() else ""
     a, b = "<!-- ladder:start -->", "<!-- ladder:end -->"
