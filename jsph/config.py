@@ -92,6 +92,8 @@ class SolverConfig:
     cluster_dirichlet: bool = _spec(True, doc="free-floating clusters get P = 0")
     surface_doubling: bool = _spec(True, doc="mirror doubling of the surface gradient")
     surface_geometry_check: bool = _spec(True, doc="flag free surface only where the support is geometrically open")
+    surface_compression_only: bool = _spec(
+        True, doc="within a kernel support of the free surface the density source corrects compression only")
 
 
 @dataclass(frozen=True)

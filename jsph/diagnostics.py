@@ -12,10 +12,12 @@ Definitions (also in the README):
   lattice columns next to the back wall (x < 2 dx), plus ``dx/2``.
 * **spray**: fluid particles with fewer than 2 fluid neighbours within 1.5 dx.
 * **volume** [m^2]: ``N / <sigma>`` with ``<sigma>`` the mean number density of the
-  geometrically interior particles (surface truncation is not counted as expansion).
+  particles with a complete kernel support: geometrically interior and not within a kernel
+  support of a free-surface particle (surface truncation is not counted as expansion).
 * **energy** [J per unit depth]: kinetic ``sum m |u|^2 / 2`` + potential ``sum m g y``.
-* **density error** (computed in the step): ``max |sigma*_a / sigma0 - 1|`` over
-  geometrically interior particles (:func:`jsph.physics.surface.interior`), so kernel
+* **density error** (computed in the step): ``max |sigma*_a / sigma0 - 1|`` over the
+  same complete-support particles (geometrically interior,
+  :func:`jsph.physics.surface.interior`, and no free-surface neighbour), so kernel
   truncation at the surface is not counted as compression.
 """
 from __future__ import annotations

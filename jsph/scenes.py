@@ -144,6 +144,7 @@ def build(config: Config) -> Scene:
         interior_difference=sv.interior_difference,
         cluster_dirichlet=sv.cluster_dirichlet, surface_doubling=sv.surface_doubling,
         surface_geometry_check=sv.surface_geometry_check,
+        surface_compression_only=sv.surface_compression_only,
         dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx, fluid_rest_density=ph.rho0)
     params = Params(
         c=ph.c, beta=ph.beta, kappa=ph.kappa, nu=ph.nu, gravity=ph.gravity,

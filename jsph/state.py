@@ -156,6 +156,9 @@ class Static:
       surface_geometry_check: a particle below the density threshold is flagged free
         surface only if it is not geometrically interior (position divergence and
         kernel-gradient sum, :func:`jsph.physics.surface.interior`).
+      surface_compression_only: on the free surface's neighbours (kernel support cut by
+        the surface, so sigma* is low by truncation) the density part of the source
+        corrects compression only (:func:`jsph.physics.ppe.source_term`).
       dtype: ``"float32"`` or ``"float64"``.
       fluid_mass: mass of a fluid particle, kg per unit depth (``rho0 dx^2``).
       fluid_rest_density: rho0 of the fluid, kg/m^3.
@@ -184,6 +187,7 @@ class Static:
     cluster_dirichlet: bool = True
     surface_doubling: bool = True
     surface_geometry_check: bool = True
+    surface_compression_only: bool = True
     dtype: str = "float32"
     fluid_mass: float = 0.064
     fluid_rest_density: float = 1000.0

@@ -43,8 +43,10 @@ class StepInfo:
     below ``beta sigma0`` whatever the switch (stretched, sparse regions).
     ``image_overflow`` is set when the side-wall image list (``side_walls = "image"``)
     overflowed (reported as a neighbour-list overflow).
-    ``interior_number_density`` is the mean of ``sigma^{n+1}`` over the interior particles,
-    1/m^2 (the volume diagnostic)."""
+    ``interior_number_density`` is the mean of ``sigma^{n+1}`` over the particles with a
+    complete kernel support (geometrically interior and not a free-surface neighbour, whose
+    sigma is low by truncation: about 2 % one row under a flat surface), 1/m^2 (the volume
+    diagnostic); ``density_error`` is taken over the same kind of particles at r*."""
     dt: jax.Array
     cg_iterations: jax.Array
     cg_residual: jax.Array
@@ -196,10 +198,15 @@ def make_step(static: Static):
             loose = surface.unanchored(pairs_s, flagged)
             dirichlet = jnp.maximum(surf, loose.astype(dtype))
 
+        # the free surface (P = 0 rows) and its neighbours: their kernel support is cut
+        surface_row = dirichlet > 0.5
+        surface_row = surface_row | jnp.any(pairs_s.moving & surface_row[pairs_s.b], axis=1)
+
         # -- PPE (eqs. 17-18)
         div_u = ppe.velocity_divergence(pairs_s, u_star, sigma_star, wall_velocity)
         source = ppe.source_term(static.source, div_u_star=div_u, sigma_star=sigma_star,
-                                 sigma0=sigma0, dt=dt, relaxation_time=params.relaxation_time)
+                                 sigma0=sigma0, dt=dt, relaxation_time=params.relaxation_time,
+                                 truncated=surface_row if static.surface_compression_only else None)
         if static.mirror_walls:
             horizontal = jnp.concatenate([jnp.zeros((m,), bool),
                                           walls.is_horizontal(position[m:], static.tank)])
@@ -249,8 +256,6 @@ def make_step(static: Static):
             # difference form in the bulk. With the TIC sign rule on (pressure.gradient) every
             # row at P_a < 0 takes the difference form.
             interface = jnp.any(pairs_s.moving & (pairs_s.gather(mass) != mass[:, None]), axis=1)
-            surface_row = dirichlet > 0.5
-            surface_row = surface_row | jnp.any(pairs_s.moving & surface_row[pairs_s.b], axis=1)
             symmetric_rows = surface_row | interface | jnp.any(pairs_s.wall, axis=1)
         grad_p = pressure.gradient(pairs_s, pressure=p_new, density=rho_star, mass=mass,
                                    wall_jump=jump, tic=static.tic_gradient, wall_sigma=wall_sigma,
@@ -276,6 +281,8 @@ def make_step(static: Static):
         if static.wall_guard:
             delta = walls.guard(r_new, delta, static.tank, dx)
         r_new = r_new + delta
+        # complete kernel support (volume diagnostic): interior and not cut by the surface
+        full_support = surface.interior(pairs_new, sigma_new) & ~near_surface
 
         new = particles.replace(
             position=position.at[:m].set(r_new.astype(dtype)),
@@ -292,9 +299,10 @@ def make_step(static: Static):
             n_unanchored=jnp.sum(loose).astype(jnp.int32),
             n_interior_flagged=jnp.sum(flagged & inner).astype(jnp.int32),
             n_interior_low_density=jnp.sum(low_density & inner).astype(jnp.int32),
-            density_error=jnp.max(jnp.where(inner, jnp.abs(sigma_star / sigma0 - 1.0), 0.0)),
-            interior_number_density=(jnp.sum(jnp.where(inner, sigma_new, 0.0))
-                                     / jnp.maximum(jnp.sum(inner), 1)),
+            density_error=jnp.max(jnp.where(inner & ~surface_row,
+                                            jnp.abs(sigma_star / sigma0 - 1.0), 0.0)),
+            interior_number_density=(jnp.sum(jnp.where(full_support, sigma_new, 0.0))
+                                     / jnp.maximum(jnp.sum(full_support), 1)),
             max_displacement=max_displacement(new.position, neighbors),
             image_overflow=image_overflow,
             max_speed=jnp.max(kernels.safe_norm(u_new)),

@@ -218,3 +218,40 @@ def hydrostatic_report(frames, series, rest_density, kind, n_moving, dx, gravity
         spread = float(np.max(pos[:, top, 1].max(axis=1) - pos[:, top, 1].min(axis=1)) / dx)
         rows.append(row("interface spread / dx", spread, HYDRO_INTERFACE_TARGET))
     return rows
+
+
+# --- dam break at t = 0+: the impulsive-start pressure (potential flow) ---
+def dam_break_initial_pressure(x, y, width, height, rho=1000.0, gravity=9.81, n_terms=400):
+    """Pressure, Pa, in a water column at the instant its front face is released.
+
+    At t = 0+ the fluid is at rest and incompressible, so ``lap p = 0`` in the column
+    ``0 < x < width``, ``0 < y < height`` with ``p = 0`` on the free face ``x = width``
+    and the top ``y = height``, ``dp/dx = 0`` on the back wall ``x = 0`` and
+    ``dp/dy = -rho g`` on the bed (the bed stops the vertical acceleration). With
+    ``p = rho g (height - y) + q`` and ``k_n = (2n + 1) pi / (2 height)``:
+
+        q = sum_n A_n cos(k_n y) cosh(k_n x) / cosh(k_n width),   A_n = -2 rho g / (height k_n^2),
+
+    the Fourier cosine series of ``-rho g (height - y)`` on the face (derived here; the
+    boundary-value problem of the initial stage studied by Stansby, Chegini & Barnes 1998).
+    The face accelerates at ``(2 g / height) sum_n cos(k_n y) tanh(k_n width) / k_n``,
+    which diverges like ``(2 g / pi) ln(1/y)`` at the toe (:func:`dam_break_face_acceleration`).
+
+    For a particle lattice pass the P = 0 rows as ``width`` and ``height`` (the face column
+    and the top row, dx/2 inside the geometric column). ``x``, ``y`` in m."""
+    x = np.asarray(x, float)[..., None]
+    y = np.asarray(y, float)[..., None]
+    k = (2 * np.arange(n_terms) + 1) * np.pi / (2 * height)
+    amplitude = -2 * rho * gravity / (height * k**2)
+    # cosh(k x) / cosh(k width) written with exponentials that cannot overflow (x <= width)
+    ratio = (np.exp(k * (x - width)) + np.exp(-k * (x + width))) / (1 + np.exp(-2 * k * width))
+    q = np.sum(amplitude * np.cos(k * y) * ratio, axis=-1)
+    return rho * gravity * (height - y[..., 0]) + q
+
+
+def dam_break_face_acceleration(y, width, height, gravity=9.81, n_terms=20000):
+    """Horizontal acceleration of the released face at height ``y`` at t = 0+, m/s^2
+    (``-dp/dx / rho`` of :func:`dam_break_initial_pressure` at ``x = width``)."""
+    y = np.asarray(y, float)[..., None]
+    k = (2 * np.arange(n_terms) + 1) * np.pi / (2 * height)
+    return 2 * gravity / height * np.sum(np.cos(k * y) * np.tanh(k * width) / k, axis=-1)

@@ -139,6 +139,61 @@ def test_front_difference_of_identical_fronts_is_zero():
     assert validation.front_difference(t, 1.02 * x, t, x, 0.144) == pytest.approx(0.02)
 
 
+def test_initial_pressure_field_is_the_potential_flow_solution():
+    """validation.dam_break_initial_pressure satisfies its boundary conditions: P = 0 on
+    the face and the top, dP/dx = 0 on the back wall, dP/dy = -rho g on the bed, and the
+    face acceleration is -dP/dx / rho there."""
+    a, H, e = 0.14, 0.284, 1e-7
+    p = validation.dam_break_initial_pressure
+    y = np.linspace(0.02, H, 9)
+    assert np.max(np.abs(p(np.full(9, a), y, a, H))) < 1e-2          # Pa, of rho g H = 2786
+    assert np.max(np.abs(p(np.linspace(0, a, 9), np.full(9, H), a, H))) < 1e-9
+    assert abs((p(e, 0.1, a, H) - p(0.0, 0.1, a, H)) / e) < 0.1      # Pa/m, of rho g = 9810
+    assert (p(0.05, e, a, H) - p(0.05, 0.0, a, H)) / e == pytest.approx(-9810.0, rel=1e-4)
+    fd = -(p(a, 0.1, a, H) - p(a - e, 0.1, a, H)) / e / 1000.0
+    assert validation.dam_break_face_acceleration(0.1, a, H) == pytest.approx(fd, rel=1e-2)
+
+
+def _first_step(dx, overrides=()):
+    """Dam-break column after its first step (dt = 1 ms): (L2 rel. error of the PPE pressure
+    against the potential-flow solution with P = 0 on the face column and top row, mean
+    horizontal acceleration / g of the upper half of the face, and its exact value)."""
+    scene = scenes.build(config.load(ROOT / "configs" / "dam_break.toml",
+                                     [f"scene.dx={dx!r}", *overrides]))
+    final, traj = rollout.simulate(scene, t_end=1e-3, progress=False)
+    assert traj.steps == 1
+    m = scene.static.n_moving
+    x, y = np.asarray(scene.particles.position[:m], float).T
+    width, height = x.max(), y.max()
+    exact = validation.dam_break_initial_pressure(x, y, width, height)
+    p = np.asarray(final.pressure[:m], float)
+    upper_face = (x > width - 0.1 * dx) & (y > 0.5 * height)
+    accel = np.asarray(final.velocity[:m, 0], float)[upper_face] / float(final.time) / 9.81
+    accel_exact = validation.dam_break_face_acceleration(y[upper_face], width, height) / 9.81
+    return np.linalg.norm(p - exact) / np.linalg.norm(exact), accel.mean(), accel_exact.mean()
+
+
+def test_first_step_pressure_matches_the_potential_flow_and_converges():
+    """The PPE of the first step is the t = 0+ pressure of the released column: L2 error
+    3.3 % at dx = 0.016, 2.0 % at 0.008 (1.1 % at 0.004, first order), and the upper face
+    accelerates outward (0.07 g; exact 0.10 g). README "Pressure at the free surface"."""
+    err_coarse, _, _ = _first_step(0.016)
+    err, accel, accel_exact = _first_step(0.008)
+    assert err < 0.03
+    assert err < 0.75 * err_coarse
+    assert 0.5 * accel_exact < accel < 1.5 * accel_exact
+
+
+def test_full_density_source_under_the_surface_pulls_the_face_in():
+    """With the density source acting on the surface rows' truncation deficit
+    (solver.surface_compression_only = false) the first-step pressure is ~24 Pa low under
+    every free surface at any dx: L2 error 7.5 % at dx = 0.008 (8.9 % at 0.016, 6.6 % at
+    0.004) and the upper face accelerates *inward* (-0.14 g; -0.36 g at 0.004)."""
+    err, accel, accel_exact = _first_step(0.008, ["solver.surface_compression_only=false"])
+    assert err > 0.05
+    assert accel < 0 < accel_exact
+
+
 @pytest.fixture(scope="module")
 def dam_break_run():
     scene, final, traj = _simulate("dam_break.toml", ["time.frame_interval=0.01"], t_end=1.0)

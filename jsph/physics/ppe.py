@@ -31,6 +31,16 @@ own rest state (phase-blind number density):
 * ``mixed`` (Asai et al. 2012, with a fixed relaxation time tau instead of a weight alpha
   on ``1/dt^2``, so the source does not stiffen when dt shrinks):
   ``div u*_a / dt + (sigma0 - sigma*_a) / (sigma0 tau^2)``.
+
+Near the free surface (``truncated``: the surface particles' neighbours, whose kernel
+support the surface cuts) ``sigma*`` is low by truncation -- about 2 % one row in on the
+lattice -- not by expansion, so there the density error is taken as compression only,
+``min(sigma0 - sigma*, 0)`` (``solver.surface_compression_only``, this project's change;
+README "Pressure at the free surface"). Without it that deficit is a sink
+``0.02 / tau^2`` under every free surface; with tau proportional to dx it sets a
+pressure offset of about -24 Pa at any dx under the dam-break column (rho g dx = 78 Pa at
+dx = 0.008), which pulls the upper face inward at the start and grows relative to the
+near-surface pressures (proportional to dx) as dx shrinks.
 """
 from __future__ import annotations
 
@@ -88,9 +98,15 @@ def velocity_divergence(pairs: Pairs, velocity, sigma, wall_velocity):
     return -(pairs.sum_moving(moving) + pairs.sum_wall(wall))
 
 
-def source_term(kind: str, *, div_u_star, sigma_star, sigma0, dt, relaxation_time):
-    """PPE right-hand side s_a [M] in 1/s^2 (see module docstring)."""
+def source_term(kind: str, *, div_u_star, sigma_star, sigma0, dt, relaxation_time,
+                truncated=None):
+    """PPE right-hand side s_a [M] in 1/s^2 (see module docstring).
+
+    ``truncated`` [M] bool (optional): rows whose support the free surface cuts; their
+    density error counts compression only."""
     density_error = (sigma0 - sigma_star) / sigma0
+    if truncated is not None:
+        density_error = jnp.where(truncated, jnp.minimum(density_error, 0.0), density_error)
     if kind == "density_invariant":
         return density_error / dt**2
     if kind == "divergence_free":
