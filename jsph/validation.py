@@ -104,7 +104,7 @@ FRONT_T_RANGE = (0.8, 3.0)
 # Gate-removal lag (T units) fitted once, at dx = 0.008 m, by ``benchmarks/resolution_ladder.py``
 # (``fit_time_shift`` on Table 2) and applied unchanged at every resolution. It is the only
 # number in the package obtained from the validation data; it enters no simulation.
-TIME_SHIFT_T = 0.15
+TIME_SHIFT_T = 0.145
 
 
 def fit_time_shift(t, x_front, a, *, dataset="martin_moyce_table2", gravity=9.81,

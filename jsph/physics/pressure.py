@@ -28,7 +28,7 @@
   hydrostatic jump), so ``P_w - P_a`` does not grow as the particle approaches and only
   the PPE's density source resists it -- the bed-corner particle of the tank at rest
   drifted towards the side wall in a slowly growing mode (1.07e-3 sqrt(gH) by 2 s). The
-  symmetric form's ``(P_a + P_w)`` wall term is that contact repulsion (2.5e-4 sqrt(gH)).
+  symmetric form's ``(P_a + P_w)`` wall term is that contact repulsion (2.7e-4 sqrt(gH)).
 
 Wall neighbours are hydrostatic mirrors (mass m_a, density rho_a, ``P_w = P_a + J_aw``).
 Free-surface particles (P = 0, one-sided support) have their gradient doubled by the
