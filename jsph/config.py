@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .state import DTYPES, FREE_SURFACE_MODES, SIDE_WALL_MODES, SOURCE_TERMS
+from .state import DTYPES, FREE_SURFACE_MODES, SCHEMES, SOURCE_TERMS
 
 SCENE_KINDS = ("dam_break", "hydrostatic")
 
@@ -66,34 +66,26 @@ class TimeConfig:
 
 @dataclass(frozen=True)
 class SolverConfig:
+    scheme: str = _spec("jsph", choices=SCHEMES,
+                        doc="stages of the step: jsph (validated) or seed (the paper as written)")
     source: str = _spec("mixed", choices=SOURCE_TERMS, doc="PPE source term")
     relaxation_time: float | None = _spec(
         None, lo=0.0, lo_open=True, optional=True,
         doc="density relaxation time of the mixed source, s (default 1.5 dx / sqrt(2 g H))")
-    free_surface: str = _spec("hard", choices=FREE_SURFACE_MODES, doc="surface indicator")
+    free_surface: str = _spec("hard", choices=FREE_SURFACE_MODES,
+                              doc="free-surface indicator: hard threshold or soft sigmoid")
     cg_tol: float = _spec(1.0e-6, lo=0.0, hi=0.1, lo_open=True, doc="CG relative tolerance")
     cg_maxiter: int = _spec(2000, lo=1, hi=100000, doc="CG iteration cap")
     dtype: str = _spec("float32", choices=DTYPES, doc="floating-point precision")
     neighbor_capacity: int | None = _spec(None, lo=4, hi=1024, optional=True,
                                           doc="neighbour slots K (default: estimated)")
     kappa_max: float | None = _spec(None, lo=1.0, hi=2.5, optional=True,
-                                    doc="largest kappa the neighbour list supports")
-    artificial_viscosity: float = _spec(0.1, lo=0.0, hi=10.0, doc="Monaghan alpha")
+                                    doc="largest kappa the neighbour list supports (default physics.kappa)")
+    artificial_viscosity: float = _spec(0.1, lo=0.0, hi=10.0,
+                                        doc="Monaghan alpha between approaching water pairs")
     sound_speed: float | None = _spec(None, lo=0.0, lo_open=True, optional=True,
                                       doc="AV reference speed, m/s (default 10 sqrt(2 g H))")
-    shifting: float = _spec(1.0, lo=0.0, hi=100.0, doc="Fickian shifting coefficient A")
-    mirror_walls: bool = _spec(True, doc="hydrostatic-mirror Neumann walls")
-    side_walls: str = _spec("image", choices=SIDE_WALL_MODES,
-                            doc="vertical walls: image (symmetry plane) or a pressure extrapolation")
-    wall_guard: bool = _spec(True, doc="kinematic wall guard")
-    gravity_consistent_walls: bool = _spec(True, doc="walls follow the gravity predictor")
-    tic_gradient: bool = _spec(True, doc="tensile-instability-control gradient")
-    interior_difference: bool = _spec(True, doc="difference-form gradient except at the free surface, phase interfaces and walls")
-    cluster_dirichlet: bool = _spec(True, doc="free-floating clusters get P = 0")
-    surface_doubling: bool = _spec(True, doc="mirror doubling of the surface gradient")
-    surface_geometry_check: bool = _spec(True, doc="flag free surface only where the support is geometrically open")
-    surface_compression_only: bool = _spec(
-        True, doc="within a kernel support of the free surface the density source corrects compression only")
+    shifting: float = _spec(1.0, lo=0.0, hi=100.0, doc="Fickian shifting coefficient A (0: off)")
 
 
 @dataclass(frozen=True)

@@ -34,12 +34,15 @@ FAULT_NONFINITE = 4       # NaN or Inf in the state
 FAULT_CG = 8              # PPE solve hit the iteration cap
 FAULT_SKIN = 16           # a particle moved more than half the skin in one step
 FAULT_DT = 32             # the time step collapsed (the run would crawl or hang)
+FAULT_KAPPA = 64          # params.kappa above static.kappa_max (the list would miss neighbours)
 DT_COLLAPSE = 1e-6        # ... below this fraction of dt_max (not clipped to a frame time)
 FAULT_NAMES = {FAULT_OVERFLOW: "neighbour-list overflow", FAULT_DOMAIN: "particle left the domain",
                FAULT_NONFINITE: "NaN/Inf in the state", FAULT_CG: "CG did not converge",
                FAULT_SKIN: "particle moved more than half the neighbour skin in one step",
                FAULT_DT: f"time step collapsed (below {DT_COLLAPSE:g} dt_max, or too small to advance "
-                         "the time)"}
+                         "the time)",
+               FAULT_KAPPA: "params.kappa exceeds static.kappa_max (the neighbour list would "
+                            "miss neighbours)"}
 
 
 class SimulationError(RuntimeError):
@@ -99,7 +102,10 @@ def make_advance(static: Static):
         collapsed = (info.dt < DT_COLLAPSE * params.dt_max) & (info.dt < t_stop - particles.time)
         pos = new.position[:m]
         inside = jnp.all((pos > jnp.asarray(static.domain_lo)) & (pos < jnp.asarray(static.domain_hi)))
+        # kappa may be traced (grad, vmap): a kappa the list was not built for is a fault
+        too_wide = params.kappa > static.kappa_max * (1.0 + 1e-6)
         fault = (jnp.where(nbrs.overflow | info.image_overflow, FAULT_OVERFLOW, 0)
+                 | jnp.where(too_wide, FAULT_KAPPA, 0)
                  | jnp.where(nbrs.out_of_domain | ~inside, FAULT_DOMAIN, 0)
                  | jnp.where(finite, 0, FAULT_NONFINITE)
                  | jnp.where(info.cg_iterations >= static.cg_maxiter, FAULT_CG, 0)
@@ -118,6 +124,7 @@ def unroll(static: Static, particles: Particles, params: Params, n_steps: int, *
     ``faults`` [n_steps] the fault words (check them: a gradient through a faulty run is
     meaningless). Wrap in ``jax.jit`` with ``static`` and ``n_steps`` static.
     """
+    check_params(params, static)
     advance = make_advance(static)
 
     def body(p, _):
@@ -213,6 +220,19 @@ def _grow(static: Static) -> Static:
                           cell_capacity=int(math.ceil(static.cell_capacity * 1.5)))
 
 
+def check_params(params: Params, static: Static):
+    """Raise ``ValueError`` if a concrete ``params.kappa`` exceeds ``static.kappa_max`` (the
+    neighbour list, built for ``2 kappa_max dx``, would miss neighbours). Traced values are
+    checked inside the step instead (fault :data:`FAULT_KAPPA`)."""
+    try:
+        kappa = float(params.kappa)
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        return
+    if kappa > static.kappa_max * (1.0 + 1e-6):
+        raise ValueError(f"params.kappa = {kappa:g}: must not exceed static.kappa_max = "
+                         f"{static.kappa_max:g} (build the scene with solver.kappa_max >= kappa)")
+
+
 def check_start(particles: Particles, static: Static):
     """Raise ``ValueError`` if a start state has NaN/Inf or a moving particle outside the
     binning grid: a run from it could not keep a good last frame."""
@@ -275,6 +295,7 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
     p = particles if particles is not None else (
         scene.particles if history is None else history.final)
     check_start(p, static)
+    check_params(params, static)
     p = phase_properties(p, params, static.fluid_mass, static.fluid_rest_density)
     traj = _start(p, static, history)
     series_chunks = [traj.series] if traj.series else []
@@ -335,8 +356,8 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
                 if count == 0 and not fault:
                     break  # within round-off of the target (device and host agree on eps)
                 series_chunks.append(jax.tree_util.tree_map(lambda a: np.asarray(a[:count]), buf))
-                if bar is not None:
-                    bar.update(round(float(new.time) - float(p.time), 6))
+                if bar is not None:  # progress as the time reached, never past the total
+                    bar.update(min(round(float(new.time) - t0, 6), bar.total) - bar.n)
                 p = new
                 if fault:
                     msg = (f"run stopped at t = {float(p.time):.5f} s (step {int(p.step)}): "

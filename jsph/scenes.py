@@ -137,15 +137,8 @@ def build(config: Config) -> Scene:
         domain_hi=(s.tank_width + layers * dx + margin,
                    s.wall_height + (layers * dx if s.lid else 0.0) + margin),
         tank=(0.0, s.tank_width, 0.0, _cells(s.wall_height, dx) * dx if s.lid else math.inf),
-        cg_tol=sv.cg_tol, cg_maxiter=sv.cg_maxiter, source=sv.source,
-        free_surface=sv.free_surface, mirror_walls=sv.mirror_walls, side_walls=sv.side_walls,
-        wall_guard=sv.wall_guard,
-        gravity_consistent_walls=sv.gravity_consistent_walls, tic_gradient=sv.tic_gradient,
-        interior_difference=sv.interior_difference,
-        cluster_dirichlet=sv.cluster_dirichlet, surface_doubling=sv.surface_doubling,
-        surface_geometry_check=sv.surface_geometry_check,
-        surface_compression_only=sv.surface_compression_only,
-        dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx, fluid_rest_density=ph.rho0)
+        cg_tol=sv.cg_tol, cg_maxiter=sv.cg_maxiter, scheme=sv.scheme, source=sv.source,
+        free_surface=sv.free_surface, dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx, fluid_rest_density=ph.rho0)
     params = Params(
         c=ph.c, beta=ph.beta, kappa=ph.kappa, nu=ph.nu, gravity=ph.gravity,
         courant=tm.courant, dt_max=tm.dt_max,

@@ -1,6 +1,6 @@
 """Particle state, fittable parameters and static solver configuration.
 
-Three kinds of objects flow through a simulation (DESIGN.md §1):
+Three kinds of objects flow through a simulation:
 
 * :class:`Particles` -- arrays only, a pytree; changes every step.
 * :class:`Params` -- every float a user may fit, differentiate or sweep; a pytree
@@ -13,6 +13,7 @@ Units are SI throughout: m, s, kg, Pa.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import jax
@@ -27,7 +28,9 @@ KIND_NAMES = {FLUID: "fluid", SEDIMENT: "sediment", WALL: "wall"}
 SOURCE_TERMS = ("density_invariant", "divergence_free", "mixed")
 FREE_SURFACE_MODES = ("hard", "soft")
 DTYPES = ("float32", "float64")
-SIDE_WALL_MODES = ("momentum", "hydrostatic", "normal", "image")
+#: named choices of the step's stages (:mod:`jsph.schemes`): ``"jsph"`` the validated default,
+#: ``"seed"`` the seed paper's method as written
+SCHEMES = ("jsph", "seed")
 
 
 def _register(cls, data_fields, meta_fields=()):
@@ -44,9 +47,11 @@ class Particles:
       velocity: [N, 2] m/s.
       pressure: [N] Pa (last solved pressure; the PPE warm start).
       density: [N] kg/m^3, ``rho_a = m_a sigma_a`` from the last step.
-      mass: [N] kg per unit depth, for c = 1 (sediment scaling by ``Params.c`` is
-        applied inside the jitted step, see :func:`jsph.step.phase_mass`).
-      rest_density: [N] kg/m^3, nominal reference density for c = 1.
+      mass: [N] kg per unit depth. A scene stores the sediment particles' mass for its own
+        ``c``; every step recomputes it from ``Params.c`` (``m_s = c rho0 dx^2``,
+        :func:`jsph.step.phase_properties`), so ``c`` stays a differentiable parameter.
+      rest_density: [N] kg/m^3, the reference density (``c rho0`` for sediment, recomputed
+        from ``Params.c`` with the mass).
       kind: [N] int8, FLUID / SEDIMENT / WALL.
       acceleration: [N, 2] m/s^2, total acceleration of the last step (force criterion).
       time: [] s.
@@ -88,10 +93,15 @@ class Params:
       courant: Courant number on the particle spacing, ``dt <= courant dx / |u|max``.
       dt_max: upper bound on the time step, s.
       relaxation_time: density-error relaxation time of the mixed source, s
-        (``(sigma0 - sigma*) / (sigma0 tau^2)``); see :mod:`jsph.physics.ppe`.
+        (``(sigma0 - sigma*) / (sigma0 tau^2)``); see :mod:`jsph.physics.ppe`. A scene sets
+        ``1.5 dx / sqrt(2 g H)``.
       art_visc: Monaghan artificial-viscosity coefficient alpha between approaching
         fluid pairs (0 switches it off).
-      sound_speed: reference speed in the artificial viscosity, m/s.
+      sound_speed: reference speed in the artificial viscosity, m/s. A scene sets
+        ``10 sqrt(2 g H)``.
+
+    The defaults are those :func:`jsph.scenes.build` computes for the default dam break
+    (``configs/dam_break.toml``: dx = 0.008 m, H = 0.292 m).
       shifting: Fickian shifting coefficient A (Lind et al. 2012), 0 = off.
     """
     c: jax.Array = 1.0
@@ -101,9 +111,9 @@ class Params:
     gravity: jax.Array = 9.81
     courant: jax.Array = 0.1
     dt_max: jax.Array = 1.0e-3
-    relaxation_time: jax.Array = 4.0e-3
+    relaxation_time: jax.Array = 1.5 * 0.008 / math.sqrt(2.0 * 9.81 * 0.292)
     art_visc: jax.Array = 0.1
-    sound_speed: jax.Array = 24.0
+    sound_speed: jax.Array = 10.0 * math.sqrt(2.0 * 9.81 * 0.292)
     shifting: jax.Array = 1.0
 
     def replace(self, **changes) -> "Params":
@@ -134,31 +144,10 @@ class Static:
       tank: (x_left, x_right, y_bottom, y_lid) wall planes of the tank, m (y_lid = inf: open).
       cg_tol: relative residual tolerance of the PPE solve.
       cg_maxiter: CG iteration cap.
+      scheme: the named choice of stages, one of ``SCHEMES`` (:mod:`jsph.schemes`).
       source: PPE source term, one of ``SOURCE_TERMS``.
       free_surface: ``"hard"`` threshold or ``"soft"`` sigmoid indicator.
       soft_width: width k of the soft indicator in units of sigma0.
-      mirror_walls: hydrostatic-mirror Neumann walls (method.md §1.3 A); False
-        gives the literal ``P_w = P_a`` treatment.
-      side_walls: vertical-wall treatment, one of ``SIDE_WALL_MODES``: ``"image"``
-        (default) makes each side wall a symmetry plane -- a wall particle carries the
-        fluid pressure, number density and density at its mirror image
-        (:func:`jsph.physics.walls.image_values`); the others extrapolate the pressure of
-        the fluid particle along the wall (:func:`jsph.physics.walls.mirror_pressure_jump`).
-      wall_guard: zero the wall-normal inward velocity within ``0.25 dx`` of a wall.
-      gravity_consistent_walls: walls follow the gravity predictor when rho* and
-        div u* are evaluated (method.md §7).
-      tic_gradient: tensile-instability control pressure gradient.
-      interior_difference: symmetric pressure gradient on the free surface, its
-        neighbours, phase interfaces and particles with a wall neighbour (with TIC only
-        at P >= 0), difference form elsewhere (:func:`jsph.physics.pressure.gradient`).
-      cluster_dirichlet: free-floating clusters without a free-surface node get P = 0.
-      surface_doubling: mirror-particle doubling of the free-surface gradient (eqs. 10-11).
-      surface_geometry_check: a particle below the density threshold is flagged free
-        surface only if it is not geometrically interior (position divergence and
-        kernel-gradient sum, :func:`jsph.physics.surface.interior`).
-      surface_compression_only: on the free surface's neighbours (kernel support cut by
-        the surface, so sigma* is low by truncation) the density part of the source
-        corrects compression only (:func:`jsph.physics.ppe.source_term`).
       dtype: ``"float32"`` or ``"float64"``.
       fluid_mass: mass of a fluid particle, kg per unit depth (``rho0 dx^2``).
       fluid_rest_density: rho0 of the fluid, kg/m^3.
@@ -175,19 +164,10 @@ class Static:
     tank: tuple = (0.0, 1.0, 0.0, float("inf"))
     cg_tol: float = 1.0e-6
     cg_maxiter: int = 1000
+    scheme: str = "jsph"
     source: str = "mixed"
     free_surface: str = "hard"
     soft_width: float = 0.01
-    mirror_walls: bool = True
-    side_walls: str = "image"
-    wall_guard: bool = True
-    gravity_consistent_walls: bool = True
-    tic_gradient: bool = True
-    interior_difference: bool = True
-    cluster_dirichlet: bool = True
-    surface_doubling: bool = True
-    surface_geometry_check: bool = True
-    surface_compression_only: bool = True
     dtype: str = "float32"
     fluid_mass: float = 0.064
     fluid_rest_density: float = 1000.0
@@ -198,9 +178,8 @@ class Static:
         if self.free_surface not in FREE_SURFACE_MODES:
             raise ValueError(
                 f"Static.free_surface = {self.free_surface!r}; allowed: {FREE_SURFACE_MODES}")
-        if self.side_walls not in SIDE_WALL_MODES:
-            raise ValueError(
-                f"Static.side_walls = {self.side_walls!r}; allowed: {SIDE_WALL_MODES}")
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"Static.scheme = {self.scheme!r}; allowed: {SCHEMES}")
         if self.dtype not in DTYPES:
             raise ValueError(f"Static.dtype = {self.dtype!r}; allowed: {DTYPES}")
 

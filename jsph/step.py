@@ -1,33 +1,33 @@
-"""One ISPH step: the seed paper's predictor-corrector (eqs. 12-20), composed from physics/.
+"""One ISPH step: the seed paper's predictor-corrector (eqs. 12-20) as a composition of stages.
 
-    prediction   u*_a = u^n_a + dt (g + nu lap u + artificial viscosity)    (12)-(13)
-                 r*_a = r^n_a + dt u*_a                                       (14)
-    density      sigma*_a = sum_b W(r*_ab), rho*_a = m_a sigma*_a             (summation)
-    surface      sigma*_a < beta sigma0  ->  P_a = 0                          (8)
-    PPE          div(grad P / rho*)_a = s_a  (Shao's Laplacian, CG)           (17)-(18)
-    correction   u^{n+1}_a = u*_a - dt (grad P / rho*)_a                      (16), (19)
-    position     r^{n+1}_a = r^n_a + dt (u^n_a + u^{n+1}_a) / 2               (20)
+    dt = time_step(particles, params)                  Courant, force and viscous limits
+    predicted = predict(...)                           (12)-(14)  u*, r*
+    state = predicted_state(predicted, ...)            density by summation, free surface (8),
+                                                       clusters, the walls at r*
+    pressure, solve = pressure_solve(state, ...)       (17)-(18)  source, PPE, CG
+    velocity = correct(state, pressure, ...)           (16), (19), doubling (10)-(11)
+    moved = move_and_shift(predicted, velocity, ...)   (20), Fickian shifting
+    info = step_info(...)                              diagnostics
 
-plus the stabilising additions the defaults switch on (README, "Changes to the seed
-method"): hydrostatic-mirror bed and symmetry-image side walls with a
-gravity-consistent predictor and a kinematic guard, the mixed source with a fixed relaxation time, the TIC pressure gradient,
-free-floating clusters made Dirichlet, artificial viscosity between approaching fluid
-pairs, Fickian shifting. Each is a :class:`~jsph.state.Static` switch or a
-:class:`~jsph.state.Params` coefficient (0 = off), so the literal seed scheme remains
-selectable.
+Each stage is a pure function of named inputs; the physics lives in :mod:`jsph.physics`
+(one module per concept). The scheme (:mod:`jsph.schemes`, ``Static.scheme``) chooses the
+wall model, the free-surface detector, the density error of the source and the pressure-
+gradient form once, when the step is built; no stage branches on it.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from . import kernels
-from .neighbors import NeighborList, make_grid, max_displacement
-from .neighbors import build as build_neighbors
-from .pairs import pair_geometry
-from .physics import density, ppe, pressure, shifting, surface, viscosity, walls
+from . import kernels, schemes
+from .neighbors import NeighborList, max_displacement
+from .pairs import Pairs, pair_geometry
+from .physics import density, ppe, pressure, shifting, surface, viscosity
+from .physics.surface import FreeSurface
+from .physics.walls import WallTerms
 from .state import SEDIMENT, Params, Particles, Static
 
 
@@ -37,12 +37,12 @@ class StepInfo:
     the shifting correction (<= 0.1 dx)
     (reused by the rollout's diagnostics instead of a second distance pass).
 
-    ``n_interior_flagged`` counts flags on particles :func:`surface.interior` calls
-    interior: zero by construction while ``surface_geometry_check`` is on (the audit of
-    the literal density threshold); ``n_interior_low_density`` counts interior particles
-    below ``beta sigma0`` whatever the switch (stretched, sparse regions).
-    ``image_overflow`` is set when the side-wall image list (``side_walls = "image"``)
-    overflowed (reported as a neighbour-list overflow).
+    ``n_interior_flagged`` counts free-surface flags on particles :func:`surface.interior`
+    calls interior (the audit of the literal threshold of scheme ``"seed"``; scheme
+    ``"jsph"`` never flags them); ``n_interior_low_density`` counts interior particles
+    below ``beta sigma0`` in either scheme (stretched, sparse regions).
+    ``image_overflow`` is set when a side-wall image list overflowed (reported as a
+    neighbour-list overflow).
     ``interior_number_density`` is the mean of ``sigma^{n+1}`` over the particles with a
     complete kernel support (geometrically interior and not a free-surface neighbour, whose
     sigma is low by truncation: about 2 % one row under a flat surface), 1/m^2 (the volume
@@ -118,8 +118,166 @@ def time_step(particles: Particles, params: Params, static: Static, t_stop=jnp.i
     return jnp.where(finite, safe_rest / n_left, jnp.minimum(dt, rest))
 
 
-IMAGE_CUTOFF = 1.25  #: side-wall image search radius / dx (interpolant support 0.95 dx; the
-#: list is built at r^n and used at r*, so the margin covers the predictor's move)
+class Predicted(NamedTuple):
+    """The predictor's output (eqs. 12-14): ``r_n, u_n, u_star, r_star`` [M, 2] (m, m/s),
+    ``mass`` [M] kg, ``dt`` [] s, ``sigma0`` [] 1/m^2 the rest number density at h."""
+    r_n: jax.Array
+    u_n: jax.Array
+    mass: jax.Array
+    u_star: jax.Array
+    r_star: jax.Array
+    dt: jax.Array
+    sigma0: jax.Array
+
+
+class PredictedState(NamedTuple):
+    """The predicted configuration: ``pairs`` at r* (walls where the wall model puts
+    them), ``sigma`` [M] 1/m^2 and ``density`` [M] kg/m^3 by summation, the marks of the
+    free surface (:class:`~jsph.physics.surface.FreeSurface`), the walls' terms
+    (:class:`~jsph.physics.walls.WallTerms`) and ``wall_velocity`` [2] m/s."""
+    pairs: Pairs
+    sigma: jax.Array
+    density: jax.Array
+    surface: FreeSurface
+    walls: WallTerms
+    wall_velocity: jax.Array
+
+
+class Moved(NamedTuple):
+    """The end of the step: ``position``, ``velocity`` [M, 2] at n+1; ``pairs`` and
+    ``sigma`` [M] at r^{n+1} before the shifting correction (<= 0.1 dx); ``near_surface``
+    [M] bool, free-surface particles and their neighbours there."""
+    position: jax.Array
+    velocity: jax.Array
+    pairs: Pairs
+    sigma: jax.Array
+    near_surface: jax.Array
+
+
+def _pairs(r_moving, wall_position, neighbors: NeighborList, h) -> Pairs:
+    return pair_geometry(r_moving, jnp.concatenate([r_moving, wall_position]), neighbors.idx, h)
+
+
+def predict(particles: Particles, neighbors: NeighborList, params: Params, static: Static,
+            dt) -> Predicted:
+    """Eqs. 12-14: ``u* = u^n + dt (g + nu lap u + artificial viscosity)`` at r^n,
+    ``r* = r^n + dt u*`` (walls are fixed, no-slip mirrors for the viscous terms)."""
+    m, dtype = static.n_moving, particles.position.dtype
+    r_n, u_n = particles.position[:m], particles.velocity[:m]
+    mass, rho_n = particles.mass[:m], particles.density[:m]
+    pairs_n = _pairs(r_n, particles.position[m:], neighbors, params.kappa * static.dx)
+    gravity = jnp.stack([jnp.zeros_like(params.gravity), -params.gravity]).astype(dtype)
+    accel = gravity + viscosity.laminar(pairs_n, u_n, rho_n, mass, params.nu)
+    accel = accel + viscosity.artificial(pairs_n, u_n, rho_n, mass, params.art_visc,
+                                         params.sound_speed)
+    u_star = u_n + dt * accel
+    return Predicted(r_n=r_n, u_n=u_n, mass=mass, u_star=u_star, r_star=r_n + dt * u_star,
+                     dt=dt, sigma0=reference_number_density(params, static))
+
+
+def predicted_state(predicted: Predicted, particles: Particles, neighbors: NeighborList,
+                    params: Params, static: Static, scheme, wall_model) -> PredictedState:
+    """Density by summation at r*, ``rho*_a = m_a sum_b W(r*_ab)``; the free surface
+    (eq. 8, :attr:`Scheme.free_surface`); the walls' PPE and gradient terms (wall model)."""
+    m = static.n_moving
+    wall_position, wall_velocity = wall_model.predicted(particles.position[m:], params.gravity,
+                                                        predicted.dt)
+    pairs = _pairs(predicted.r_star, wall_position, neighbors, params.kappa * static.dx)
+    sigma = density.number_density(pairs)
+    rho = predicted.mass * sigma
+    marks = scheme.free_surface(pairs, sigma, predicted.sigma0, params.beta,
+                                mode=static.free_surface, width=static.soft_width)
+    wall_terms = wall_model.terms(pairs=pairs, wall_position=particles.position[m:],
+                                  r_n=predicted.r_n, r_star=predicted.r_star, idx=neighbors.idx,
+                                  sigma=sigma, density=rho, pressure_prev=particles.pressure[:m],
+                                  gravity=params.gravity)
+    return PredictedState(pairs=pairs, sigma=sigma, density=rho, surface=marks,
+                          walls=wall_terms, wall_velocity=wall_velocity)
+
+
+def pressure_solve(state: PredictedState, predicted: Predicted, pressure_guess, params: Params,
+                   static: Static, scheme):
+    """Eqs. 17-18: the source ``s_a`` (``Static.source``) and the PPE
+    ``div(grad P / rho*) = s`` with Shao's Laplacian, solved by CG with P = 0 on the free
+    surface. Returns pressure [M] Pa and :class:`~jsph.physics.ppe.SolveInfo`."""
+    pairs, walls = state.pairs, state.walls
+    div_u = ppe.velocity_divergence(pairs, predicted.u_star, state.sigma, state.wall_velocity)
+    source = ppe.source_term(
+        static.source, div_u_star=div_u, dt=predicted.dt, relaxation_time=params.relaxation_time,
+        density_error=scheme.density_error(state.sigma, predicted.sigma0, state.surface))
+    return ppe.solve(pairs, density=state.density, mass=predicted.mass, source=source,
+                     wall_jump=walls.jump, dirichlet=state.surface.dirichlet,
+                     pressure_guess=pressure_guess, tol=static.cg_tol, maxiter=static.cg_maxiter,
+                     image=walls.image, wall_volume=walls.wall_volume,
+                     wall_density=walls.wall_density)
+
+
+def correct(state: PredictedState, predicted: Predicted, p_new, scheme, wall_model):
+    """Eqs. 16, 19: ``u^{n+1} = u* - dt (grad P / rho*)``, the free-surface gradient doubled
+    by the mirrored virtual particle (eqs. 10-11). Returns [M, 2] m/s."""
+    grad_p = scheme.pressure_gradient(
+        state.pairs, state.surface, pressure=p_new, density=state.density, mass=predicted.mass,
+        wall_jump=wall_model.gradient_jump(state.walls, p_new), wall_sigma=state.walls.wall_sigma)
+    doubling = pressure.surface_doubling(state.surface.indicator, state.sigma, predicted.sigma0)
+    return predicted.u_star - predicted.dt * (grad_p * doubling[:, None])
+
+
+def move_and_shift(predicted: Predicted, state: PredictedState, velocity, particles: Particles,
+                   neighbors: NeighborList, params: Params, static: Static, wall_model) -> Moved:
+    """Eq. 20, ``r^{n+1} = r^n + dt (u^n + u^{n+1}) / 2`` (both velocities through the wall
+    guard), then Fickian shifting at r^{n+1} (tangential near the free surface; A = 0: off)."""
+    r_n, dt, dx = predicted.r_n, predicted.dt, static.dx
+    velocity = wall_model.guard(r_n, velocity)
+    r_new = r_n + 0.5 * dt * (wall_model.guard(r_n, predicted.u_n) + velocity)
+    pairs = _pairs(r_new, particles.position[static.n_moving:], neighbors, params.kappa * dx)
+    sigma = density.number_density(pairs)
+    flagged = state.surface.free_surface
+    near_surface = flagged | jnp.any(pairs.moving & flagged[pairs.b], axis=1)
+    delta = shifting.shift(pairs, sigma=sigma, velocity=velocity, near_surface=near_surface,
+                           coefficient=params.shifting, dt=dt, dx=dx)
+    r_new = r_new + wall_model.guard(r_new, delta)
+    return Moved(position=r_new, velocity=velocity, pairs=pairs, sigma=sigma,
+                 near_surface=near_surface)
+
+
+def advance_particles(particles: Particles, predicted: Predicted, moved: Moved, p_new,
+                      static: Static) -> Particles:
+    """The state at n+1 (walls unchanged); density ``m sigma^{n+1}`` before the shift and the
+    step's acceleration ``(u^{n+1} - u^n)/dt`` (the force criterion of the next dt)."""
+    m, dtype, dt = static.n_moving, particles.position.dtype, predicted.dt
+
+    def moving(field, value):
+        return field.at[:m].set(value.astype(dtype))
+
+    return particles.replace(
+        position=moving(particles.position, moved.position),
+        velocity=moving(particles.velocity, moved.velocity),
+        pressure=moving(particles.pressure, p_new),
+        density=moving(particles.density, predicted.mass * moved.sigma),
+        acceleration=moving(particles.acceleration, (moved.velocity - predicted.u_n) / dt),
+        time=particles.time + dt, step=particles.step + 1)
+
+
+def step_info(predicted: Predicted, state: PredictedState, solve: ppe.SolveInfo, moved: Moved,
+              p_new, new: Particles, neighbors: NeighborList) -> StepInfo:
+    """Per-step diagnostics (:class:`StepInfo`)."""
+    marks = state.surface
+    count = lambda mask: jnp.sum(mask).astype(jnp.int32)  # noqa: E731
+    # complete kernel support at r^{n+1} (volume diagnostic): interior, not cut by the surface
+    full_support = surface.interior(moved.pairs, moved.sigma) & ~moved.near_surface
+    return StepInfo(
+        dt=predicted.dt, cg_iterations=solve.iterations, cg_residual=solve.residual,
+        n_free_surface=count(marks.free_surface), n_unanchored=count(marks.cluster),
+        n_interior_flagged=count(marks.free_surface & marks.interior),
+        n_interior_low_density=count(marks.below_threshold & marks.interior),
+        density_error=jnp.max(jnp.where(marks.interior & ~marks.cut_support,
+                                        jnp.abs(state.sigma / predicted.sigma0 - 1.0), 0.0)),
+        interior_number_density=(jnp.sum(jnp.where(full_support, moved.sigma, 0.0))
+                                 / jnp.maximum(jnp.sum(full_support), 1)),
+        max_displacement=max_displacement(new.position, neighbors),
+        image_overflow=state.walls.overflow,
+        max_speed=jnp.max(kernels.safe_norm(moved.velocity)),
+        max_pressure=jnp.max(p_new), min_pressure=jnp.min(p_new), end_pairs=moved.pairs)
 
 
 def make_step(static: Static):
@@ -127,187 +285,24 @@ def make_step(static: Static):
 
     Pure and jit/vmap/grad-safe. ``neighbors`` must be built at ``particles.position``
     with ``static.cutoff`` (see :mod:`jsph.neighbors`); ``t_stop`` [s] clips the time step
-    so that output times are hit exactly.
+    so that output times are hit exactly. The scheme's stages (``static.scheme``) are
+    chosen here, once.
     """
+    scheme = schemes.get(static.scheme)
+    wall_model = scheme.walls(static)
     m = static.n_moving
-    dx = static.dx
-    image_walls = static.mirror_walls and static.side_walls == "image"
-    if image_walls:
-        image_grid = make_grid(static.domain_lo, static.domain_hi, IMAGE_CUTOFF * dx)
-        image_capacity = max(8, static.capacity // 5)
-        image_cell_capacity = max(8, static.cell_capacity // 2)
-        # side-wall pairs per fluid particle: 8 on the lattice at h = 1.3 dx
-        image_side_capacity = max(16, static.capacity // 3)
 
     def step_fn(particles: Particles, neighbors: NeighborList, params: Params, t_stop=jnp.inf):
-        dtype = particles.position.dtype
         dt = time_step(particles, params, static, t_stop)
-        h = params.kappa * dx
-        sigma0 = reference_number_density(params, static)
-        gravity_vec = jnp.stack([jnp.zeros_like(params.gravity), -params.gravity]).astype(dtype)
-
-        position, velocity = particles.position, particles.velocity
-        r_n, u_n = position[:m], velocity[:m]
-        mass = particles.mass[:m]
-        rho_n = particles.density[:m]
-
-        image_overflow = jnp.asarray(False)
-        if image_walls:
-            # side-wall images (symmetry planes, walls.image_values) and the fluid near them
-            images, side = walls.side_wall_images(position[m:], static.tank)
-            image_nbrs = build_neighbors(
-                jax.lax.stop_gradient(jnp.concatenate([images, r_n])), n_rows=images.shape[0],
-                cutoff=IMAGE_CUTOFF * dx, grid=image_grid, capacity=image_capacity,
-                cell_capacity=image_cell_capacity)
-            image_idx = image_nbrs.idx - images.shape[0]  # pad and images -> < 0 or >= m
-            image_idx = jnp.where(image_idx < 0, m, image_idx)
-            image_overflow = image_nbrs.overflow
-            wall_index = jnp.clip(neighbors.idx - m, 0, images.shape[0] - 1)
-
-        def geometry(r_moving, wall_position):
-            return pair_geometry(r_moving, jnp.concatenate([r_moving, wall_position]),
-                                 neighbors.idx, h)
-
-        # -- prediction (eqs. 12-14): gravity, laminar and artificial viscosity at r^n
-        pairs_n = geometry(r_n, position[m:])
-        accel = gravity_vec + viscosity.laminar(pairs_n, u_n, rho_n, mass, params.nu)
-        accel = accel + viscosity.artificial(pairs_n, u_n, rho_n, mass, params.art_visc,
-                                             params.sound_speed)
-        u_star = u_n + dt * accel
-        r_star = r_n + dt * u_star
-
-        # -- predicted configuration: density by summation, free surface (eq. 8)
-        wall_position = position[m:]
-        wall_velocity = jnp.zeros((2,), dtype)
-        if static.gravity_consistent_walls:
-            wall_position = walls.gravity_shift(wall_position, params.gravity, dt)
-            wall_velocity = dt * gravity_vec
-        pairs_s = geometry(r_star, wall_position)
-        sigma_star = density.number_density(pairs_s)
-        rho_star = mass * sigma_star
-        surf = surface.indicator(sigma_star, sigma0, params.beta, mode=static.free_surface,
-                                 width=static.soft_width)
-        inner = surface.interior(pairs_s, sigma_star)
-        low_density = surf > 0.5
-        if static.surface_geometry_check:
-            surf = jnp.where(inner, 0.0, surf)
-        flagged = surf > 0.5
-        dirichlet = surf
-        loose = jnp.zeros_like(flagged)
-        if static.cluster_dirichlet:
-            loose = surface.unanchored(pairs_s, flagged)
-            dirichlet = jnp.maximum(surf, loose.astype(dtype))
-
-        # the free surface (P = 0 rows) and its neighbours: their kernel support is cut
-        surface_row = dirichlet > 0.5
-        surface_row = surface_row | jnp.any(pairs_s.moving & surface_row[pairs_s.b], axis=1)
-
-        # -- PPE (eqs. 17-18)
-        div_u = ppe.velocity_divergence(pairs_s, u_star, sigma_star, wall_velocity)
-        source = ppe.source_term(static.source, div_u_star=div_u, sigma_star=sigma_star,
-                                 sigma0=sigma0, dt=dt, relaxation_time=params.relaxation_time,
-                                 truncated=surface_row if static.surface_compression_only else None)
-        if static.mirror_walls:
-            horizontal = jnp.concatenate([jnp.zeros((m,), bool),
-                                          walls.is_horizontal(position[m:], static.tank)])
-            n_all = position.shape[0]
-            horizontal_pair = horizontal[jnp.minimum(neighbors.idx, n_all - 1)]
-            support = walls.side_wall_support(particles.acceleration[:m], params.gravity,
-                                              static.side_walls)
-            jump = walls.mirror_pressure_jump(pairs_s, rho_star, params.gravity, horizontal_pair,
-                                              support, particles.pressure[:m])
-        else:
-            jump = jnp.zeros_like(pairs_s.w)
-        coupling = wall_sigma = wall_rho = None
-        if image_walls:
-            # symmetry-plane side walls: the wall pressure is the image of the unknown
-            # pressure (implicit in the PPE), the wall's volume and density those of the
-            # fluid at the image (known: they do not depend on P)
-            side_pair = pairs_s.wall & ~horizontal_pair
-            weights, found = walls.image_weights(images, side, r_star, image_idx, dx)
-            coupling, transpose_overflow = walls.image_coupling(
-                side_pair, wall_index, image_idx, weights, side_capacity=image_side_capacity)
-            image_overflow = image_overflow | transpose_overflow
-            state = walls.image_values(weights, found,
-                                       jnp.stack([sigma_star, rho_star], axis=-1), image_idx)
-            known = side_pair & found[wall_index]
-            wall_sigma = jnp.where(known, state[wall_index, 0], sigma_star[:, None])
-            wall_rho = jnp.where(known, state[wall_index, 1], rho_star[:, None])
-        p_new, info = ppe.solve(pairs_s, density=rho_star, mass=mass, source=source,
-                                wall_jump=jump, dirichlet=dirichlet,
-                                pressure_guess=particles.pressure[:m],
-                                tol=static.cg_tol, maxiter=static.cg_maxiter, image=coupling,
-                                wall_volume=None if wall_sigma is None else 1.0 / wall_sigma,
-                                wall_density=wall_rho)
-        if image_walls:
-            jump = jnp.where(side_pair, coupling.wall_pressure(p_new)[wall_index] - p_new[:, None],
-                             jump)
-
-        # -- correction (eqs. 16, 19) with free-surface mirror doubling (eqs. 10-11)
-        symmetric_rows = None
-        if static.interior_difference:
-            # symmetric form on the free surface and its neighbours (truncated support, where
-            # the difference form underestimates grad P and the surface rows sink), at phase
-            # interfaces (where it is the multi-phase-consistent form) and next to walls
-            # (a wall whose pressure is the particle's own -- image or hydrostatic mirror --
-            # exerts no difference-form force at any distance, so only the PPE source resists
-            # the approach; the symmetric form's (P_a + P_w) term is the contact repulsion,
-            # without it the bed-corner particle of the tank at rest drifts, method.md T2);
-            # difference form in the bulk. With the TIC sign rule on (pressure.gradient) every
-            # row at P_a < 0 takes the difference form.
-            interface = jnp.any(pairs_s.moving & (pairs_s.gather(mass) != mass[:, None]), axis=1)
-            symmetric_rows = surface_row | interface | jnp.any(pairs_s.wall, axis=1)
-        grad_p = pressure.gradient(pairs_s, pressure=p_new, density=rho_star, mass=mass,
-                                   wall_jump=jump, tic=static.tic_gradient, wall_sigma=wall_sigma,
-                                   symmetric=symmetric_rows)
-        if static.surface_doubling:
-            grad_p = grad_p * pressure.surface_doubling(surf, sigma_star, sigma0)[:, None]
-        u_new = u_star - dt * grad_p
-
-        # -- position (eq. 20), with the kinematic wall guard
-        u_old = u_n
-        if static.wall_guard:
-            u_new = walls.guard(r_n, u_new, static.tank, dx)
-            u_old = walls.guard(r_n, u_n, static.tank, dx)
-        r_new = r_n + 0.5 * dt * (u_old + u_new)
-
-        # -- Fickian shifting at r^{n+1} (optional; A = 0 switches it off)
-        pairs_new = geometry(r_new, position[m:])
-        sigma_new = density.number_density(pairs_new)
-        near_surface = flagged | jnp.any(pairs_new.moving & flagged[pairs_new.b], axis=1)
-        delta = shifting.shift(pairs_new, sigma=sigma_new, velocity=u_new,
-                               near_surface=near_surface, coefficient=params.shifting,
-                               dt=dt, dx=dx)
-        if static.wall_guard:
-            delta = walls.guard(r_new, delta, static.tank, dx)
-        r_new = r_new + delta
-        # complete kernel support (volume diagnostic): interior and not cut by the surface
-        full_support = surface.interior(pairs_new, sigma_new) & ~near_surface
-
-        new = particles.replace(
-            position=position.at[:m].set(r_new.astype(dtype)),
-            velocity=velocity.at[:m].set(u_new.astype(dtype)),
-            pressure=particles.pressure.at[:m].set(p_new.astype(dtype)),
-            density=particles.density.at[:m].set((mass * sigma_new).astype(dtype)),
-            acceleration=particles.acceleration.at[:m].set(((u_new - u_n) / dt).astype(dtype)),
-            time=particles.time + dt,
-            step=particles.step + 1,
-        )
-        step_info = StepInfo(
-            dt=dt, cg_iterations=info.iterations, cg_residual=info.residual,
-            n_free_surface=jnp.sum(flagged).astype(jnp.int32),
-            n_unanchored=jnp.sum(loose).astype(jnp.int32),
-            n_interior_flagged=jnp.sum(flagged & inner).astype(jnp.int32),
-            n_interior_low_density=jnp.sum(low_density & inner).astype(jnp.int32),
-            density_error=jnp.max(jnp.where(inner & ~surface_row,
-                                            jnp.abs(sigma_star / sigma0 - 1.0), 0.0)),
-            interior_number_density=(jnp.sum(jnp.where(full_support, sigma_new, 0.0))
-                                     / jnp.maximum(jnp.sum(full_support), 1)),
-            max_displacement=max_displacement(new.position, neighbors),
-            image_overflow=image_overflow,
-            max_speed=jnp.max(kernels.safe_norm(u_new)),
-            max_pressure=jnp.max(p_new), min_pressure=jnp.min(p_new),
-            end_pairs=pairs_new)
-        return new, step_info
+        predicted = predict(particles, neighbors, params, static, dt)
+        state = predicted_state(predicted, particles, neighbors, params, static, scheme,
+                                wall_model)
+        p_new, solve = pressure_solve(state, predicted, particles.pressure[:m], params, static,
+                                      scheme)
+        velocity = correct(state, predicted, p_new, scheme, wall_model)
+        moved = move_and_shift(predicted, state, velocity, particles, neighbors, params, static,
+                               wall_model)
+        new = advance_particles(particles, predicted, moved, p_new, static)
+        return new, step_info(predicted, state, solve, moved, p_new, new, neighbors)
 
     return step_fn

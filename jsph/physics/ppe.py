@@ -5,7 +5,7 @@ Shao & Lo (2003) discretise ``div(grad P / rho)_a`` as
     L_a(P) = sum_b m_b 8 / (rho_a + rho_b)^2 (P_a - P_b) F_ab,
     F_ab = r_ab . grad_a W_ab / (r_ab^2 + eta^2) <= 0,   eta = 0.1 h.
 
-The solver uses its multi-phase volume form (method.md §1.6), Shao's for equal masses
+The solver uses its multi-phase volume form (docs/method.md, "Multi-phase operators"), Shao's for equal masses
 and densities, ``L_a(P) = sum_b V_b 4/(rho_a + rho_b) (P_a - P_b) F_ab`` with ``V_b = m_b/rho_b``;
 multiplying row a by ``-V_a`` gives the symmetric weighted graph Laplacian
 
@@ -14,7 +14,7 @@ multiplying row a by ``-V_a`` gives the symmetric weighted graph Laplacian
 which is SPD once the Dirichlet (free-surface) rows are eliminated -- the property CG
 needs, also when masses differ between phases. Free-surface rows are eliminated
 symmetrically, in a form that also admits a soft indicator s in [0, 1]
-(method.md §4.2): solve ``[(I-S) A (I-S) + S] q = (I-S) b`` and set ``P = (I-S) q``.
+(docs/method.md, "Differentiability"): solve ``[(I-S) A (I-S) + S] q = (I-S) b`` and set ``P = (I-S) q``.
 
 Wall neighbours are either hydrostatic mirrors of particle a (mass m_a, density rho_a,
 ``P_w = P_a + J_aw``: a known jump, moved to the right-hand side) or symmetry images
@@ -26,21 +26,20 @@ Source terms ``s_a`` (right-hand side of ``L(P) = s``), all relative to each par
 own rest state (phase-blind number density):
 
 * ``density_invariant`` (Shao & Lo 2003): ``(sigma0 - sigma*_a) / (sigma0 dt^2)``.
-* ``divergence_free`` (M-I-SPH continuity form, method.md §2.2 (ii); Cummins & Rudman 1999):
+* ``divergence_free`` (M-I-SPH continuity form; Cummins & Rudman 1999):
   ``div u*_a / dt`` with ``div u*_a = -sum_b V_b u*_ab . grad_a W_ab``, ``V_b = 1/sigma_b``.
 * ``mixed`` (Asai et al. 2012, with a fixed relaxation time tau instead of a weight alpha
   on ``1/dt^2``, so the source does not stiffen when dt shrinks):
   ``div u*_a / dt + (sigma0 - sigma*_a) / (sigma0 tau^2)``.
 
-Near the free surface (``truncated``: the surface particles' neighbours, whose kernel
-support the surface cuts) ``sigma*`` is low by truncation -- about 2 % one row in on the
-lattice -- not by expansion, so there the density error is taken as compression only,
-``min(sigma0 - sigma*, 0)`` (``solver.surface_compression_only``, this project's change;
-README "Pressure at the free surface"). Without it that deficit is a sink
-``0.02 / tau^2`` under every free surface; with tau proportional to dx it sets a
-pressure offset of about -24 Pa at any dx under the dam-break column (rho g dx = 78 Pa at
-dx = 0.008), which pulls the upper face inward at the start and grows relative to the
-near-surface pressures (proportional to dx) as dx shrinks.
+Near the free surface (the P = 0 rows and their neighbours, whose kernel support the
+surface cuts) ``sigma*`` is low by truncation -- about 2 % one row in on the lattice --
+not by expansion, so scheme ``"jsph"`` takes the density error there as compression only,
+``min(sigma0 - sigma*, 0)`` (:func:`density_error_near_surface`; docs/method.md, "Pressure
+at the free surface"). Read as expansion, that deficit is a sink ``0.02 / tau^2`` under
+every free surface: with tau proportional to dx it offsets the pressure under the
+dam-break column at every dx, pulls the upper face inward at the start, and grows relative
+to the near-surface pressures (proportional to dx) as dx shrinks.
 """
 from __future__ import annotations
 
@@ -57,7 +56,7 @@ def shao_laplacian(pairs: Pairs, pressure, density, mass):
     """``L_a(P)`` over moving neighbours only (Shao & Lo eq. 18), [M] in Pa/(kg/m^3)/m^2.
 
     Walls are left out: this is the operator as written, used by the unit tests
-    (method.md T0: Laplacian of y^2 is 1.961 in the interior, half at a flat surface).
+    (tests/test_operators.py: Laplacian of y^2 is 1.961 in the interior, half at a flat surface).
     """
     p_ab = pressure[:, None] - pairs.gather(pressure)
     rho_sum = density[:, None] + pairs.gather(density)
@@ -68,7 +67,7 @@ def pair_weights(pairs: Pairs, density, mass, wall_volume=None, wall_density=Non
     """SPD pair weights: moving ``w_ab`` and wall-mirror ``w_aw`` [M, K] (>= 0), m^4/(kg/m^3)/m^2.
 
     Volume form ``w_ab = -4 V_a V_b F_ab / (rho_a + rho_b)`` with ``V = m / rho = 1/sigma``
-    (method.md §1.6): row a of ``L_a(P) = sum_b V_b 4/(rho_a + rho_b) (P_a - P_b) F_ab``
+    (docs/method.md): row a of ``L_a(P) = sum_b V_b 4/(rho_a + rho_b) (P_a - P_b) F_ab``
     times ``-V_a``. For equal masses and densities it is Shao's ``m_b 8/(rho_a + rho_b)^2``
     (up to the row scale; in general they agree to first order in the density variation); at a
     sediment/water interface Shao's ``m_b / rho_bar`` volume factor is off by
@@ -98,15 +97,26 @@ def velocity_divergence(pairs: Pairs, velocity, sigma, wall_velocity):
     return -(pairs.sum_moving(moving) + pairs.sum_wall(wall))
 
 
-def source_term(kind: str, *, div_u_star, sigma_star, sigma0, dt, relaxation_time,
-                truncated=None):
+def density_error(sigma_star, sigma0, surface=None):
+    """Relative density error ``(sigma0 - sigma*_a) / sigma0`` [M] (scheme ``"seed"``)."""
+    return (sigma0 - sigma_star) / sigma0
+
+
+def density_error_near_surface(sigma_star, sigma0, surface):
+    """Scheme ``"jsph"``: :func:`density_error`, but compression only
+    (``min(sigma0 - sigma*, 0) / sigma0``) on the rows whose support the free surface cuts
+    (``surface.cut_support``, :class:`~jsph.physics.surface.FreeSurface`): there ``sigma*``
+    is low by truncation, not by expansion (module docstring)."""
+    error = density_error(sigma_star, sigma0)
+    return jnp.where(surface.cut_support, jnp.minimum(error, 0.0), error)
+
+
+def source_term(kind: str, *, div_u_star, density_error, dt, relaxation_time):
     """PPE right-hand side s_a [M] in 1/s^2 (see module docstring).
 
-    ``truncated`` [M] bool (optional): rows whose support the free surface cuts; their
-    density error counts compression only."""
-    density_error = (sigma0 - sigma_star) / sigma0
-    if truncated is not None:
-        density_error = jnp.where(truncated, jnp.minimum(density_error, 0.0), density_error)
+    Args: kind one of ``SOURCE_TERMS``; div_u_star [M] 1/s; density_error [M] the relative
+    error ``(sigma0 - sigma*)/sigma0`` of the scheme (:func:`density_error`,
+    :func:`density_error_near_surface`); dt [] s; relaxation_time [] s (mixed source)."""
     if kind == "density_invariant":
         return density_error / dt**2
     if kind == "divergence_free":
@@ -171,7 +181,8 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
         :func:`pair_weights`);
       dirichlet: [M] indicator S in [0, 1] (1: P = 0);
       pressure_guess: [M] warm start (previous pressure), used as a correction from
-        zero so the implicit adjoint solve is not corrupted (method.md §7).
+        zero so the implicit adjoint solve is not corrupted (a warm start passed into the
+        differentiated solve would enter its adjoint).
     Returns: pressure [M], :class:`SolveInfo`.
     """
     w_moving, w_wall = pair_weights(pairs, density, mass, wall_volume, wall_density)

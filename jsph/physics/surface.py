@@ -1,13 +1,26 @@
-"""Free-surface detection (seed eq. 8) and free-floating clusters.
+"""The free surface, in one place: detection (seed eq. 8), free-floating clusters, and the
+:class:`FreeSurface` record every later stage reads.
 
 A moving particle is on the free surface when its predicted number density is below
 ``beta`` times the rest value, ``sigma*_a < beta sigma0`` (phase-blind, so a
 sediment/water interface is never flagged). Wall particles are never flagged.
 
 ``soft`` mode replaces the step by ``s_a = sigmoid((beta sigma0 - sigma*_a) / (k sigma0))``
-so that derivatives with respect to beta exist (method.md §4.2).
+so that derivatives with respect to beta exist (docs/method.md, "Differentiability"); the
+boolean marks derived from it (``> 0.5``) are frozen-mask derivatives.
+
+Two detectors, one per scheme:
+
+* :func:`density_threshold` (``"seed"``): eq. 8 as written.
+* :func:`open_support` (``"jsph"``): eq. 8 **and** a geometrically open kernel support
+  (:func:`interior`): interior particles of a stretching front reach ``sigma*/sigma0 =
+  0.91-0.95`` before the impact, and a P = 0 hole inside the water is unphysical. Clusters
+  with no free-surface node (:func:`unanchored`) get P = 0: their pure-Neumann PPE block is
+  singular.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -81,3 +94,58 @@ def interior(pairs: Pairs, sigma):
     g_norm = jnp.sqrt(jnp.sum(g * g, axis=-1))
     return (position_divergence(pairs, sigma) >= INTERIOR_DIVERGENCE) & (
         g_norm * pairs.h < INTERIOR_GRADIENT)
+
+
+class FreeSurface(NamedTuple):
+    """What the free-surface stage marks in the predicted configuration, [M] each.
+
+    Attributes:
+      indicator: float in [0, 1], the free-surface particles ``s_a`` (1: on the surface); the
+        factor ``1 + s_a`` of the mirror doubling (eqs. 10-11).
+      dirichlet: float in [0, 1], the P = 0 rows ``S_a`` of the PPE: the free surface and
+        the free-floating clusters.
+      free_surface: bool, ``indicator > 0.5``.
+      below_threshold: bool, the literal eq. 8 ``sigma* < beta sigma0`` (also where the
+        support is geometrically closed: stretched, sparse interior patches).
+      interior: bool, geometrically interior (:func:`interior`), independent of beta.
+      cluster: bool, in a cluster with no free-surface particle (:func:`unanchored`).
+      cut_support: bool, a P = 0 row or a moving neighbour of one: the kernel support is cut
+        by the surface, so ``sigma*`` is low by truncation (about 2 % one row in).
+    """
+    indicator: jax.Array
+    dirichlet: jax.Array
+    free_surface: jax.Array
+    below_threshold: jax.Array
+    interior: jax.Array
+    cluster: jax.Array
+    cut_support: jax.Array
+
+
+def _marks(pairs: Pairs, indicator_value, dirichlet, below, inner, cluster) -> FreeSurface:
+    p_zero = dirichlet > 0.5
+    cut = p_zero | jnp.any(pairs.moving & p_zero[pairs.b], axis=1)
+    return FreeSurface(indicator=indicator_value, dirichlet=dirichlet,
+                       free_surface=indicator_value > 0.5, below_threshold=below,
+                       interior=inner, cluster=cluster, cut_support=cut)
+
+
+def density_threshold(pairs: Pairs, sigma, sigma0, beta, *, mode: str, width: float) -> FreeSurface:
+    """Scheme ``"seed"``: P = 0 where ``sigma* < beta sigma0`` (eq. 8), nothing else.
+
+    Args: pairs at r*; sigma [M] 1/m^2 the predicted number density; sigma0 [] its rest
+    value; beta []; mode ``"hard"``/``"soft"``, width k of the soft indicator."""
+    s = indicator(sigma, sigma0, beta, mode=mode, width=width)
+    below = s > 0.5
+    return _marks(pairs, s, s, below, interior(pairs, sigma), jnp.zeros_like(below))
+
+
+def open_support(pairs: Pairs, sigma, sigma0, beta, *, mode: str, width: float) -> FreeSurface:
+    """Scheme ``"jsph"``: eq. 8 where the support is geometrically open, plus P = 0 on
+    free-floating clusters (arguments as :func:`density_threshold`)."""
+    s = indicator(sigma, sigma0, beta, mode=mode, width=width)
+    inner = interior(pairs, sigma)
+    below = s > 0.5
+    s = jnp.where(inner, 0.0, s)
+    cluster = unanchored(pairs, s > 0.5)
+    dirichlet = jnp.maximum(s, cluster.astype(s.dtype))
+    return _marks(pairs, s, dirichlet, below, inner, cluster)

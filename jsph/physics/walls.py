@@ -1,23 +1,34 @@
-"""Wall treatment: Neumann walls for the PPE, gravity-consistent predictor, guard.
+"""Wall treatment behind one interface: a wall model, chosen once per scheme.
 
-Walls are fixed particles (>= 3 layers on the fluid lattice); the PPE matrix stays
-symmetric: the bed/lid term is a known jump (right-hand side), the side-wall term an
-implicit coupling in symmetric least-squares form (:func:`jsph.physics.ppe.solve`).
+Walls are fixed particles (>= 3 layers on the fluid lattice). A wall model supplies every
+wall term of the step, so no other stage knows which model runs:
 
-* Bed and lid: hydrostatic mirror of the fluid particle (method.md §1.3, option A),
-  ``P_w = P_a + rho_a g (y_a - y_w)`` (``dP/dn = rho g.n``); the same P_w balances
-  gravity in the pressure gradient.
-* Side walls, default ``side_walls = "image"``: symmetry planes. A fixed vertical wall
-  has ``dP/dn = rho (g.n - Du_n/Dt) = 0``, so a side-wall particle carries the fluid
-  state at its mirror image (:func:`image_values`). The extrapolating modes
-  (``"momentum"``, ``"hydrostatic"``, ``"normal"``, :func:`mirror_pressure_jump`) give the
-  wall the pressure of particle a extrapolated along the wall and a's own number density;
-  at the top corner of a tank at rest that is the truncated surface value (0.785 sigma0),
-  which made the wall push the corner particle inward (0.4 dx in 1 s, method.md T2).
+* ``predicted(wall_position, gravity, dt)`` -- the walls in the predicted configuration
+  (positions and velocity) where rho* and div u* are evaluated;
+* ``terms(...)`` -> :class:`WallTerms` -- the walls' pressure, volume and density as the
+  PPE and the pressure gradient see them;
+* ``gradient_jump(terms, pressure)`` -- ``P_w - P_a`` on every wall pair once P is known;
+* ``guard(position, velocity)`` -- the kinematic backstop against wall penetration.
+
+Two models:
+
+* :class:`MirrorWalls` (scheme ``"jsph"``). Bed and lid: hydrostatic mirror of the fluid
+  particle, ``P_w = P_a + rho_a g (y_a - y_w)`` (``dP/dn = rho g.n``, a known jump on the
+  PPE's right-hand side). Side walls: symmetry planes. A fixed vertical wall has
+  ``dP/dn = rho (g.n - Du_n/Dt) = 0``, so a side-wall particle carries the fluid state
+  (pressure, number density, density) at its mirror image (:func:`image_values`), the
+  pressure as an implicit coupling in symmetric least-squares form
+  (:func:`jsph.physics.ppe.solve`). The walls follow the gravity predictor and the
+  kinematic guard is on.
+* :class:`PlainWalls` (scheme ``"seed"``): ``P_w = P_a`` on every wall pair (pure Neumann),
+  walls fixed, no guard -- the seed paper's walls as written.
+
+Either way the PPE matrix stays symmetric.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,52 +37,24 @@ from .. import kernels, neighbors
 from ..pairs import Pairs
 
 
-def side_wall_support(acceleration, gravity, mode: str):
-    """Fraction of the hydrostatic gradient extrapolated along a vertical wall, [M].
+def bed_lid_jump(pairs: Pairs, density, gravity, horizontal, pressure_prev):
+    """Hydrostatic-mirror jump ``P_w - P_a`` on the bed and lid pairs, [M, K] Pa (0 elsewhere).
 
-    The mirror takes ``P_w - P_a = (r_w - r_a) . grad P`` with the momentum equation
-    ``grad P = rho (g - Du/Dt)`` (inviscid). Its wall-normal part at a fixed wall is
-    ``rho g.n`` (no normal acceleration); along a vertical wall the tangential part is
-    ``rho (g + a_y) (y_a - y_w)``, so the factor multiplying ``rho g (y_a - y_w)`` is
-    ``1 + a_y / g`` with ``a_y`` the particle's acceleration over the last step (the same
-    ``dP = rho (g - a) . dr`` extrapolation as the wall pressure of Adami, Hu & Adams 2012,
-    J. Comput. Phys. 231:7057, applied here per fluid-wall pair):
+    A horizontal wall (n = +-y) has ``dP/dn = rho g.n``; the mirror of particle a in it
+    carries ``P_w = P_a + rho_a gravity (y_a - y_w)`` (the tangential offset is horizontal,
+    where g has no component), so the same P_w balances gravity in the PPE and in the
+    pressure gradient. ``r_ab = r_a - r_w`` so ``y_a - y_w = r_ab[..., 1]``.
 
-    * ``"momentum"``: ``clip(1 + a_y/g, 0, 1)`` -- water at rest gets the full hydrostatic
-      support (1), a film falling freely or decelerating under gravity along the wall gets
-      none (0), and an impact cannot push it above hydrostatic (no pumping);
-    * ``"hydrostatic"``: 1 (every particle held as if at rest -- a film climbs the wall);
-    * ``"normal"``: 0 (``P_w = P_a``: a particle next to the wall sees only half the
-      hydrostatic gradient and sinks -- it fails the tank at rest, method.md T2).
+    The wall holds no tension the fluid does not have: the mirror pressure is floored at
+    zero, ``P_w >= 0``, with the particle's pressure of the last step (``pressure_prev`` [M],
+    so the jump stays a known right-hand side of the PPE). Without the floor a wall
+    particle above the free surface reads ``P_w = -rho g (y_w - y_a) < 0`` and sucks the
+    corner particle up the wall. ``horizontal`` [M, K]: the pair's wall particle is a bed or
+    lid particle (:func:`is_horizontal`).
     """
-    if mode == "hydrostatic":
-        return jnp.ones_like(acceleration[:, 1])
-    if mode == "normal":
-        return jnp.zeros_like(acceleration[:, 1])
-    safe_g = jnp.where(gravity > 0, gravity, 1.0)
-    return jnp.where(gravity > 0, jnp.clip(1.0 + acceleration[:, 1] / safe_g, 0.0, 1.0), 0.0)
-
-
-def mirror_pressure_jump(pairs: Pairs, density, gravity, horizontal, side_support,
-                         pressure_prev):
-    """Neumann mirror ``P_w - P_a`` on wall pairs, [M, K] Pa.
-
-    For the bed and the lid (``horizontal`` [M, K], n = +-y): ``dP/dn = rho g.n``, i.e.
-    ``rho_a gravity (y_a - y_w)`` (the tangential offset is horizontal, where g has no
-    component). For the side walls the normal part vanishes (``g.n = 0``) and the
-    tangential part is ``side_support_a rho_a gravity (y_a - y_w)`` (see
-    :func:`side_wall_support`). ``r_ab = r_a - r_w`` so ``y_a - y_w = r_ab[..., 1]``.
-
-    The wall is not allowed to hold a tension the fluid does not have: the extrapolated
-    pressure is floored at zero, ``P_w >= 0``, using the particle's pressure from the last
-    step (``pressure_prev`` [M], so the jump stays a known right-hand-side term of the
-    PPE). Without the floor, wall particles above the free surface read
-    ``P_w = -rho g (y_w - y_a) < 0`` and suck the corner particle up the wall.
-    """
-    factor = jnp.where(horizontal, 1.0, side_support[:, None])
-    jump = factor * density[:, None] * gravity * pairs.r_ab[..., 1]
+    jump = density[:, None] * gravity * pairs.r_ab[..., 1]
     floor = -jnp.maximum(pressure_prev, 0.0)[:, None]
-    return jnp.where(pairs.wall, jnp.maximum(jump, floor), 0.0)
+    return jnp.where(pairs.wall & horizontal, jnp.maximum(jump, floor), 0.0)
 
 
 def is_horizontal(wall_position, tank):
@@ -239,3 +222,115 @@ def image_values(weights, found, fields, image_idx):
     m = fields.shape[0]
     value = jnp.einsum("wk,wkf->wf", weights, fields[jnp.minimum(image_idx, m - 1)])
     return jnp.where(found[:, None], value, 0.0)
+
+
+class WallTerms(NamedTuple):
+    """The walls as the PPE and the pressure gradient see them (one step).
+
+    Attributes:
+      jump: [M, K] Pa, ``P_w - P_a`` on the wall pairs known before the solve (bed/lid
+        mirrors); 0 on the side pairs, whose pressure is solved for through ``image``.
+      image: :class:`ImageCoupling` of the side walls, or None.
+      wall_volume, wall_density, wall_sigma: [M, K] the walls' own volume (m^2), density
+        (kg/m^3) and number density (1/m^2), or None: a wall neighbour then is a mirror of
+        particle a (``sigma_w = sigma_a``, ``rho_w = rho_a``).
+      side_pair: [M, K] bool, the side-wall pairs (or None); wall_index: [M, K] their wall
+        particle.
+      overflow: [] bool, an image list overflowed (reported as a neighbour-list overflow).
+    """
+    jump: jax.Array
+    image: ImageCoupling | None
+    wall_volume: jax.Array | None
+    wall_density: jax.Array | None
+    wall_sigma: jax.Array | None
+    side_pair: jax.Array | None
+    wall_index: jax.Array | None
+    overflow: jax.Array
+
+
+@dataclass(frozen=True)
+class PlainWalls:
+    """The seed's walls: ``P_w = P_a`` (plain Neumann), fixed, no guard."""
+
+    static: object
+
+    def predicted(self, wall_position, gravity, dt):
+        """Wall positions [Nw, 2] m and velocity [2] m/s where rho* and div u* are evaluated."""
+        return wall_position, jnp.zeros((2,), wall_position.dtype)
+
+    def terms(self, *, pairs: Pairs, wall_position, r_n, r_star, idx, sigma, density,
+              pressure_prev, gravity) -> WallTerms:
+        return WallTerms(jump=jnp.zeros_like(pairs.w), image=None, wall_volume=None,
+                         wall_density=None, wall_sigma=None, side_pair=None, wall_index=None,
+                         overflow=jnp.asarray(False))
+
+    def gradient_jump(self, terms: WallTerms, pressure):
+        return terms.jump
+
+    def guard(self, position, velocity):
+        return velocity
+
+
+IMAGE_CUTOFF = 1.25  #: side-wall image search radius / dx (interpolant support 0.95 dx; the
+#: list is built at r^n and used at r*, so the margin covers the predictor's move)
+
+
+@dataclass(frozen=True)
+class MirrorWalls:
+    """Hydrostatic-mirror bed and lid, symmetry-image side walls, gravity-consistent
+    predicted walls and the kinematic guard (module docstring)."""
+
+    static: object
+
+    def predicted(self, wall_position, gravity, dt):
+        """The walls moved by the gravity predictor ``-g dt^2`` (:func:`gravity_shift`), and
+        their velocity ``-g dt`` [2] m/s."""
+        dtype = wall_position.dtype
+        velocity = dt * jnp.stack([jnp.zeros_like(gravity), -gravity]).astype(dtype)
+        return gravity_shift(wall_position, gravity, dt), velocity
+
+    def terms(self, *, pairs: Pairs, wall_position, r_n, r_star, idx, sigma, density,
+              pressure_prev, gravity) -> WallTerms:
+        """Bed/lid jumps and the side-wall image coupling at r* (images found at r^n).
+
+        Args: pairs at r*; wall_position [Nw, 2] (fixed, not the predicted ones); r_n, r_star
+        [M, 2]; idx [M, K] the neighbour list; sigma, density [M] at r*; pressure_prev [M]
+        the last step's pressure (floor of the mirror); gravity [] m/s^2."""
+        st = self.static
+        m, dx = r_n.shape[0], st.dx
+        n_all = m + wall_position.shape[0]
+        horizontal = jnp.concatenate([jnp.zeros((m,), bool), is_horizontal(wall_position, st.tank)])
+        horizontal_pair = horizontal[jnp.minimum(idx, n_all - 1)]
+        jump = bed_lid_jump(pairs, density, gravity, horizontal_pair, pressure_prev)
+
+        images, side = side_wall_images(wall_position, st.tank)
+        image_nbrs = neighbors.build(
+            jax.lax.stop_gradient(jnp.concatenate([images, r_n])), n_rows=images.shape[0],
+            cutoff=IMAGE_CUTOFF * dx,
+            grid=neighbors.make_grid(st.domain_lo, st.domain_hi, IMAGE_CUTOFF * dx),
+            capacity=max(8, st.capacity // 5), cell_capacity=max(8, st.cell_capacity // 2))
+        image_idx = image_nbrs.idx - images.shape[0]  # pad and images -> < 0 or >= m
+        image_idx = jnp.where(image_idx < 0, m, image_idx)
+        wall_index = jnp.clip(idx - m, 0, images.shape[0] - 1)
+        side_pair = pairs.wall & ~horizontal_pair
+        weights, found = image_weights(images, side, r_star, image_idx, dx)
+        # side-wall pairs per fluid particle: 8 on the lattice at h = 1.3 dx
+        coupling, side_overflow = image_coupling(side_pair, wall_index, image_idx, weights,
+                                                 side_capacity=max(16, st.capacity // 3))
+        # the wall's volume and density are those of the fluid at the image (known: they do
+        # not depend on P); its pressure is the image of the unknown pressure
+        state = image_values(weights, found, jnp.stack([sigma, density], axis=-1), image_idx)
+        known = side_pair & found[wall_index]
+        wall_sigma = jnp.where(known, state[wall_index, 0], sigma[:, None])
+        wall_density = jnp.where(known, state[wall_index, 1], density[:, None])
+        return WallTerms(jump=jump, image=coupling, wall_volume=1.0 / wall_sigma,
+                         wall_density=wall_density, wall_sigma=wall_sigma, side_pair=side_pair,
+                         wall_index=wall_index, overflow=image_nbrs.overflow | side_overflow)
+
+    def gradient_jump(self, terms: WallTerms, pressure):
+        """``P_w - P_a`` [M, K] Pa with the side walls' image pressure of the solved P."""
+        image_pressure = terms.image.wall_pressure(pressure)[terms.wall_index]
+        return jnp.where(terms.side_pair, image_pressure - pressure[:, None], terms.jump)
+
+    def guard(self, position, velocity):
+        return guard(position, velocity, self.static.tank, self.static.dx)

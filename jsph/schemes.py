@@ -1,0 +1,68 @@
+"""Schemes: named choices of the step's stages (``solver.scheme``).
+
+The step (:func:`jsph.step.make_step`) is the same sequence of stages for every scheme; a
+scheme says which wall model, free-surface detector, density error and pressure-gradient
+form the stages use:
+
+* ``"jsph"`` -- the validated default: hydrostatic-mirror bed and lid with symmetry-image
+  side walls, gravity-consistent predicted walls and the kinematic guard
+  (:class:`~jsph.physics.walls.MirrorWalls`); the free surface needs an open kernel support
+  and free-floating clusters get P = 0 (:func:`~jsph.physics.surface.open_support`); the
+  density error of the source counts compression only where the surface cuts the support
+  (:func:`~jsph.physics.ppe.density_error_near_surface`); symmetric pressure gradient at
+  the surface, at phase interfaces and next to walls, difference form in the bulk and at
+  negative pressure (:func:`~jsph.physics.pressure.split_gradient`).
+* ``"seed"`` -- the seed paper's method as written (Mollaie Nia et al.; Shao & Lo 2003):
+  ``P_w = P_a`` walls (:class:`~jsph.physics.walls.PlainWalls`), eq. 8 alone
+  (:func:`~jsph.physics.surface.density_threshold`), the symmetric gradient everywhere.
+  Kept to show where it fails (it blows up after the first tenths of a second of the dam
+  break; docs/method.md).
+
+The coefficients a user chooses (source term, relaxation time, artificial viscosity,
+shifting, kappa, ...) are independent of the scheme; ``configs/dam_break_seed.toml`` sets
+them to the seed's values too. Why each ``"jsph"`` stage replaced the seed's is in
+docs/method.md, "Changes to the seed method".
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from .physics import ppe, pressure, surface, walls
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """The stage choices of a scheme.
+
+    Attributes:
+      name: ``solver.scheme``.
+      walls: the wall-model class, built once per step factory with the Static
+        (:mod:`jsph.physics.walls`).
+      free_surface: ``(pairs, sigma, sigma0, beta, *, mode, width) -> FreeSurface``.
+      density_error: ``(sigma_star, sigma0, surface) -> [M]`` the relative density error
+        of the PPE source.
+      pressure_gradient: ``(pairs, surface, *, pressure, density, mass, wall_jump,
+        wall_sigma) -> [M, 2]``, before the free-surface doubling.
+    """
+    name: str
+    walls: type
+    free_surface: Callable
+    density_error: Callable
+    pressure_gradient: Callable
+
+
+SCHEMES = {
+    "jsph": Scheme(name="jsph", walls=walls.MirrorWalls, free_surface=surface.open_support,
+                   density_error=ppe.density_error_near_surface,
+                   pressure_gradient=pressure.split_gradient),
+    "seed": Scheme(name="seed", walls=walls.PlainWalls, free_surface=surface.density_threshold,
+                   density_error=ppe.density_error, pressure_gradient=pressure.symmetric_gradient),
+}
+
+
+def get(name: str) -> Scheme:
+    """The scheme called ``name`` (one of :data:`jsph.state.SCHEMES`)."""
+    if name not in SCHEMES:
+        raise ValueError(f"scheme = {name!r}; allowed: {', '.join(SCHEMES)}")
+    return SCHEMES[name]
