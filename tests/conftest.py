@@ -1,10 +1,65 @@
-"""Shared fixtures."""
+"""Shared fixtures: the float dtype under test, 64-bit JAX, a configured run, the CLI."""
 import contextlib
 import io
+from pathlib import Path
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 import pytest
 
-from jsph import cli
+from jsph import cli, config, rollout, scenes
+
+ROOT = Path(__file__).resolve().parents[1]
+DTYPES = ("float32", "float64")
+
+
+@pytest.fixture(params=DTYPES)
+def dtype(request):
+    """The float dtype under test; float64 runs inside ``jax.enable_x64(True)``."""
+    with jax.enable_x64(request.param == "float64"):
+        yield jnp.dtype(request.param)
+
+
+@pytest.fixture(scope="module")
+def x64():
+    """64-bit JAX for a whole test module (gradient checks against finite differences)."""
+    jax.config.update("jax_enable_x64", True)
+    yield
+    jax.config.update("jax_enable_x64", False)
+
+
+def simulate_config(path=None, overrides=(), t_end=None, text=None):
+    """Build the scene of ``configs/PATH`` (or of TOML ``text``) with ``--set`` overrides and
+    run it to ``t_end`` (default: the config's): ``(scene, final, trajectory)``; a fault is
+    returned in ``trajectory.fault``, not raised."""
+    if text is not None:
+        cfg = config.loads(text, list(overrides))
+    else:
+        cfg = config.load(ROOT / "configs" / (path or "dam_break.toml"), list(overrides))
+    scene = scenes.build(cfg)
+    final, traj = rollout.simulate(scene, t_end=t_end, progress=False, raise_on_fault=False)
+    return scene, final, traj
+
+
+@pytest.fixture(scope="session")
+def simulate():
+    """:func:`simulate_config` as a fixture (session-scoped, usable by module fixtures)."""
+    return simulate_config
+
+
+def wall_gap(scene, traj):
+    """Smallest distance of a moving particle to a tank wall plane (side walls and bed)
+    over all frames of ``traj``, m."""
+    pos = traj.stacked_frames()["position"][:, : scene.static.n_moving]
+    width = scene.geometry.tank_width
+    return float(np.minimum(np.minimum(pos[..., 0], width - pos[..., 0]), pos[..., 1]).min())
+
+
+@pytest.fixture(scope="session")
+def min_wall_gap():
+    """:func:`wall_gap` as a fixture."""
+    return wall_gap
 
 
 def _jsph_run(*args) -> tuple[int, str]:

@@ -1,4 +1,4 @@
-"""Unit tests of the 2D cubic-spline kernel (jsph.kernels; method.md T0, first part).
+"""Unit tests of the 2D cubic-spline kernel (jsph.kernels).
 
 Every property is checked in float32 and float64 (the ``dtype`` fixture switches
 ``jax_enable_x64`` on or off for the duration of one test only) with per-dtype tolerances.
@@ -15,17 +15,10 @@ import pytest
 
 from jsph import kernels
 
-DTYPES = ("float32", "float64")
 
 #: relative tolerance of a value computed in the given dtype against a float64 reference
 RTOL = {"float32": 2e-6, "float64": 1e-13}
 
-
-@pytest.fixture(params=DTYPES)
-def dtype(request):
-    """The float dtype under test; float64 tests run inside ``jax.enable_x64(True)``."""
-    with jax.enable_x64(request.param == "float64"):
-        yield jnp.dtype(request.param)
 
 
 # ---------------------------------------------------------------- numpy float64 reference
@@ -63,7 +56,7 @@ def as_array(x, dtype):
 
 @pytest.mark.parametrize("dx", [1.0, 0.008])
 @pytest.mark.parametrize("kappa, expected, tol", [
-    (1.2, 0.99976, 1e-4),   # method.md T0: lattice sum 0.99976 at h = 1.2 dx
+    (1.2, 0.99976, 1e-4),   # lattice sum 0.99976 at h = 1.2 dx
     (1.3, 1.0, 2e-4),       # closer to 1 for the default kappa (0.99995)
 ])
 def test_square_lattice_normalisation(dtype, dx, kappa, expected, tol):

@@ -17,14 +17,7 @@ import pytest
 
 from jsph import config, neighbors, scenes
 
-DTYPES = ("float32", "float64")
 
-
-@pytest.fixture(params=DTYPES)
-def dtype(request):
-    """The float dtype of the positions; float64 runs inside ``jax.enable_x64(True)``."""
-    with jax.enable_x64(request.param == "float64"):
-        yield jnp.dtype(request.param)
 
 
 # ---------------------------------------------------------------- point sets

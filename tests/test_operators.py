@@ -1,4 +1,4 @@
-"""Unit tests of the PPE operators (jsph.pairs, jsph.physics.ppe; method.md T0, second part).
+"""Unit tests of the PPE operators (jsph.pairs, jsph.physics.ppe).
 
 * Shao & Lo's Laplacian of ``P = (y - y_top)^2`` on a wall-free lattice block: in the
   interior ``rho L(P) = 1.961`` at h = 1.2 dx (exact: 2; -1.9 %), and half of that on the
@@ -24,15 +24,8 @@ import pytest
 from jsph import kernels, neighbors, pairs
 from jsph.physics import density, ppe
 
-DTYPES = ("float32", "float64")
 RHO0 = 1000.0
 
-
-@pytest.fixture(params=DTYPES)
-def dtype(request):
-    """The float dtype under test; float64 tests run inside ``jax.enable_x64(True)``."""
-    with jax.enable_x64(request.param == "float64"):
-        yield jnp.dtype(request.param)
 
 
 GEOMETRY = jax.jit(pairs.pair_geometry)
@@ -98,7 +91,7 @@ def disordered_block(seed=0, nx=12, ny=12, dx=0.01, jitter=0.15, wall_layers=3):
 @pytest.mark.parametrize("dx", [1.0, 0.01])
 @pytest.mark.parametrize("kappa, expected", [(1.2, 1.961), (1.3, 2.000)])
 def test_shao_laplacian_of_y_squared(dtype, dx, kappa, expected, density_mode):
-    """Interior ``rho L(y^2) = 1.961 +- 0.03`` (h = 1.2 dx; method.md T0) and a flat free
+    """Interior ``rho L(y^2) = 1.961 +- 0.03`` (h = 1.2 dx) and a flat free
     surface gives half the interior value (ratio 0.5 +- 0.03)."""
     n = 30
     h = kappa * dx
@@ -187,7 +180,7 @@ def test_pair_weights_symmetric_nonnegative_spd(dtype, seed):
     eig_elim = np.linalg.eigvalsh(a_sym[np.ix_(keep, keep)])
     assert eig_elim.min() > 10.0 * eig_tol
 
-    # the volume form (method.md §1.6): w_ab = -4 V_a V_b F_ab / (rho_a + rho_b), V = m / rho;
+    # the volume form (docs/method.md): w_ab = -4 V_a V_b F_ab / (rho_a + rho_b), V = m / rho;
     # wall pairs are mirrors of a (V_a, rho_a): -2 V_a^2 F_aw / rho_a
     f_ab = np.asarray(pr.f_ab, np.float64)
     rho64 = np.asarray(rho, np.float64)

@@ -185,8 +185,8 @@ def _scene(extra=""):
 
 def test_particle_leaving_the_domain_is_a_fault_not_dropped():
     """A water particle put between the right wall and the edge of the binning grid, moving
-    out at 4 m/s (the kinematic wall guard, which would stop it, off)."""
-    scene = _scene("[solver]\nwall_guard = false\n")
+    out at 4 m/s (scheme "seed": no kinematic wall guard, which would stop it)."""
+    scene = _scene('[solver]\nscheme = "seed"\n')
     st, p = scene.static, scene.particles
     i = st.n_moving - 1
     x = 0.5 * (scene.geometry.tank_width + 3 * st.dx + st.domain_hi[0])

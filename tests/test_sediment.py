@@ -1,5 +1,5 @@
 """Multi-phase (MPM-I-SPH): sediment particles with m_s = c m_f, rho_s = c rho_f (seed
-eqs. 21-22) in the same solver as water; method.md T7 and the seed's Figure 8 comparison."""
+eqs. 21-22) in the same solver as water; the stratified tank and the seed's Figure 8 comparison."""
 from pathlib import Path
 
 import jax
@@ -66,7 +66,9 @@ def test_bad_sediment_config_names_the_field(override, field):
     assert field in str(err.value) and "\n" not in str(err.value)
 
 
-def test_mass_and_rest_density_follow_c_under_jit_grad_and_vmap():
+def test_mass_and_rest_density_follow_c_under_jit_and_vmap():
+    """Sediment mass and rest density are recomputed from a traced c (so a rollout's
+    gradient in c exists: tests/test_transformations.py checks it against differences)."""
     scene = scenes.build(config.loads("", ["sediment.bottom_layer=0.016"]))
     p, params = scene.particles, scene.params
     sed = np.asarray(p.kind) == SEDIMENT
@@ -76,8 +78,8 @@ def test_mass_and_rest_density_follow_c_under_jit_grad_and_vmap():
                              scene.static.fluid_rest_density)
         return jnp.sum(jnp.where(sed, q.mass, 0.0)), q.rest_density
 
-    (total, rest), grad = jax.jit(jax.value_and_grad(sediment_mass, has_aux=True))(jnp.float32(2.65))
-    assert float(grad) == pytest.approx(sed.sum() * scene.static.fluid_mass, rel=1e-5)
+    total, rest = jax.jit(sediment_mass)(jnp.float32(2.65))
+    assert float(total) == pytest.approx(2.65 * sed.sum() * scene.static.fluid_mass, rel=1e-5)
     np.testing.assert_allclose(np.asarray(rest)[sed], 2650.0, rtol=1e-6)
     masses = jax.vmap(lambda c: sediment_mass(c)[0])(jnp.array([1.0, 2.0, 4.0]))
     np.testing.assert_allclose(np.asarray(masses) / masses[0], [1.0, 2.0, 4.0], rtol=1e-5)
@@ -114,7 +116,7 @@ def test_two_phase_stratified_tank_at_rest(stratified_run):
 @pytest.mark.ci
 def test_two_phase_stratified_tank_speed(stratified_run):
     """T7: max |u| < 1e-3 sqrt(gH) after 0.5 s (measured 4.5e-4; it was 1.07e-3 while the
-    particles next to the walls took the difference-form gradient, README 'Tank at rest')."""
+    particles next to the walls took the difference-form gradient, docs/method.md)."""
     scene, final, traj = stratified_run
     rows = {r["quantity"]: r for r in run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)}
     assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET
@@ -143,7 +145,7 @@ def test_inverted_stratification_goes_unstable():
 def _front_lag(t_end):
     """(t, lag) of the c = 2.65 sediment front behind the c = 1 one (the same particles as
     water) while the c = 1 front advances: from 0.2 s until it is within 2 dx of the far
-    wall. After that both fronts sit at the wall (README: the lag is then 0, and negative
+    wall. After that both fronts sit at the wall (docs/validation.md: the lag is then 0, and negative
     by up to a few cm in the backwash)."""
     ref_scene, _, ref = _run("dam_break_sediment.toml", ["physics.c=1.0"], t_end)
     _, _, heavy = _run("dam_break_sediment.toml", [], t_end)

@@ -1,4 +1,4 @@
-"""Free-surface detection on a flat lattice block (method.md T1; jsph.physics.surface).
+"""Free-surface detection on a flat lattice block (jsph.physics.surface).
 
 A 30 x 30 fluid block fills a tank with 3 wall layers below and at the sides
 (``scenes.build`` of a hydrostatic scene). With beta = 0.95 exactly the top row is
@@ -108,7 +108,7 @@ def test_flat_block_only_top_row_flagged(kappa, wall_height):
     assert not np.any(flagged[near_wall])
     ratio = np.asarray(sigma / sigma0)
     assert np.all(ratio[j < TOP] > BETA) and np.all(ratio[j == TOP] < BETA)
-    if kappa == 1.2:  # method.md: top layer 0.785, second layer 0.997 (h = 1.2 dx)
+    if kappa == 1.2:  # top layer 0.785, second layer 0.997 (h = 1.2 dx)
         centre = (i >= 3) & (i <= N_SIDE - 4)
         np.testing.assert_allclose(ratio[centre & (j == TOP)], 0.785, atol=2e-3)
         np.testing.assert_allclose(ratio[centre & (j == TOP - 1)], 0.997, atol=1e-3)
@@ -128,7 +128,7 @@ def test_soft_indicator_matches_hard_on_lattice(kappa):
 @pytest.mark.parametrize("kappa", [1.2, 1.3])
 def test_two_phase_block_no_interface_flags(kappa):
     """Sediment (c = 2.65) in the bottom half: the number density is phase-blind, so the
-    interface is not flagged (method.md T1); rho*/rho0 per phase gives the same flags."""
+    interface is not flagged; rho*/rho0 per phase gives the same flags."""
     scene = hydrostatic_scene(kappa)
     m = scene.static.n_moving
     kind = np.asarray(scene.particles.kind).copy()
@@ -252,3 +252,51 @@ def test_unanchored_propagates_along_a_long_chain():
     dirichlet[n - 1] = True  # the far end of chain a
     loose = np.asarray(UNANCHORED(pairs, jnp.asarray(dirichlet)))
     np.testing.assert_array_equal(loose, np.arange(2 * n) >= n)
+
+
+# ---------------------------------------------------------------- the schemes' detectors
+
+DETECTORS = {"seed": surface.density_threshold, "jsph": surface.open_support}
+
+
+def free_block(nx, stretch):
+    """A free nx x nx lattice block (no walls) with spacing ``stretch * DX``."""
+    i, jj = np.meshgrid(np.arange(nx), np.arange(nx), indexing="ij")
+    pos = np.stack([i.ravel(), jj.ravel()], axis=1) * stretch * DX
+    return pos, np.minimum(np.minimum(i, nx - 1 - i), np.minimum(jj, nx - 1 - jj)).ravel()
+
+
+@pytest.mark.parametrize("kappa", [1.2, 1.3])
+def test_stretched_interior_is_flagged_by_the_density_threshold_only(kappa):
+    """A block stretched uniformly by 4 % (sigma/sigma0 ~ 0.92 < beta everywhere, as in the
+    stretching front of a dam break): eq. 8 alone (scheme "seed") puts P = 0 holes inside
+    the water; scheme "jsph" flags only the particles whose support is geometrically open
+    (the outer ring), and the rows whose support the surface cuts stop within 2h of it."""
+    pos, depth = free_block(20, 1.04)
+    pairs, sigma, sigma0, _ = run_analysis(pos, len(pos), kappa)
+    assert np.all(np.asarray(sigma / sigma0)[depth >= 3] < BETA)
+    marks = {name: detect(pairs, sigma, sigma0, BETA, mode="hard", width=0.01)
+             for name, detect in DETECTORS.items()}
+    seed, jsph = ({k: np.asarray(v) for k, v in m._asdict().items()} for m in
+                  (marks["seed"], marks["jsph"]))
+    assert np.all(seed["free_surface"][depth >= 3])            # holes inside the water
+    np.testing.assert_array_equal(jsph["free_surface"], depth == 0)
+    np.testing.assert_array_equal(jsph["dirichlet"] > 0.5, depth == 0)
+    np.testing.assert_array_equal(jsph["below_threshold"], seed["free_surface"])
+    assert not np.any(jsph["cluster"])
+    support = 2 * kappa / 1.04  # kernel support in lattice spacings
+    assert np.all(jsph["cut_support"][depth < support - 1e-9])
+    assert not np.any(jsph["cut_support"][depth > support + 1e-9])
+    assert np.all(seed["cut_support"])
+
+
+@pytest.mark.parametrize("scheme", sorted(DETECTORS))
+def test_flat_block_detectors_flag_the_top_row(scheme):
+    """On the lattice at rest both detectors give the same marks: the top row P = 0 and its
+    support (two rows below at h = 1.3 dx) cut."""
+    pairs, sigma, sigma0, interior, i, j, m = block(1.3)
+    marks = DETECTORS[scheme](pairs, sigma, sigma0, BETA, mode="hard", width=0.01)
+    np.testing.assert_array_equal(np.asarray(marks.free_surface), j == TOP)
+    np.testing.assert_array_equal(np.asarray(marks.dirichlet), (j == TOP).astype(float))
+    np.testing.assert_array_equal(np.asarray(marks.cut_support), j >= TOP - 2)
+    np.testing.assert_array_equal(np.asarray(marks.interior), interior)

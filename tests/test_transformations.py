@@ -8,16 +8,10 @@ import jsph
 from jsph.state import FLUID
 
 
-@pytest.fixture(scope="module")
-def x64():
-    jax.config.update("jax_enable_x64", True)
-    yield
-    jax.config.update("jax_enable_x64", False)
-
-
-def _scene(dtype, **solver):
+def _scene(dtype, *overrides, **solver):
     extra = "".join(f"{k} = {v}\n" for k, v in solver.items())
-    return jsph.build_scene(jsph.loads_config(f'[solver]\ndtype = "{dtype}"\n{extra}'))
+    return jsph.build_scene(jsph.loads_config(f'[solver]\ndtype = "{dtype}"\n{extra}',
+                                              list(overrides)))
 
 
 def _mean_fluid_x(scene, n_steps):
@@ -30,9 +24,17 @@ def _mean_fluid_x(scene, n_steps):
     return loss
 
 
-@pytest.mark.parametrize("leaf, eps", [("gravity", 1e-3), ("kappa", 1e-5)])
-def test_gradient_of_rollout_matches_central_differences(x64, leaf, eps):
-    scene = _scene("float64", cg_tol=1e-11)
+#: c only acts through sediment particles: its case has a c = 2.65 sediment layer at the bed.
+#: (Not c = 1: there sediment and water have equal masses, so scheme "jsph" sees no phase
+#: interface and takes the difference-form gradient on those rows, while at any c != 1 it
+#: takes the symmetric form -- the rollout is not differentiable at c = 1 exactly.)
+SEDIMENT_LAYER = ("sediment.bottom_layer=0.08", "physics.c=2.65")
+
+
+@pytest.mark.parametrize("leaf, eps, overrides", [("gravity", 1e-3, ()), ("kappa", 1e-5, ()),
+                                                  ("c", 1e-4, SEDIMENT_LAYER)])
+def test_gradient_of_rollout_matches_central_differences(x64, leaf, eps, overrides):
+    scene = _scene("float64", *overrides, cg_tol=1e-11)
     loss = _mean_fluid_x(scene, 20)
     params = scene.params
     (value, faults), grads = jax.value_and_grad(loss, has_aux=True)(params)

@@ -1,4 +1,4 @@
-"""Validation suite (method.md T2, T6): the tank at rest against the exact hydrostatic state,
+"""Validation suite (docs/validation.md): the tank at rest against the exact hydrostatic state,
 the dam break against Martin & Moyce (1952), volume and energy, ``jsph validate``.
 
 Targets are those of the validation issue and live in :mod:`jsph.validation`. Targets the
@@ -11,16 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import jsph
+from conftest import simulate_config, wall_gap
 from jsph import cli, config, rollout, run as run_mod, scenes, validation
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _simulate(path, overrides=(), t_end=None):
-    scene = scenes.build(config.load(ROOT / "configs" / path, list(overrides)))
-    final, traj = rollout.simulate(scene, t_end=t_end, progress=False, raise_on_fault=False)
-    return scene, final, traj
 
 
 def _rows_by_quantity(rows):
@@ -32,8 +26,8 @@ def _hydrostatic_rows(scene, traj):
 
 
 @pytest.fixture(scope="module")
-def tank_at_rest():
-    scene, final, traj = _simulate("hydrostatic.toml")
+def tank_at_rest(simulate):
+    scene, final, traj = simulate("hydrostatic.toml")
     assert traj.fault == 0, traj.fault_message
     return scene, final, traj, _hydrostatic_rows(scene, traj)
 
@@ -41,30 +35,25 @@ def tank_at_rest():
 @pytest.mark.slow
 @pytest.mark.ci
 def test_hydrostatic_tank_pressure_and_surface(tank_at_rest):
-    """T2, 2 s at dx = H/36: p against rho0 g (y_top - y) (L2 < 2 %, bottom row < 2 %), no
-    interior free-surface flag at any step, no particle in or next to a wall, volume kept."""
+    """2 s at dx = H/36: p against rho0 g (y_top - y) (L2 < 2 %, bottom row < 2 %); no
+    interior particle decompressed below beta sigma0 at any step; the wall pressure alone
+    keeps every particle out of the kinematic guard's band (0.25 dx from a wall plane);
+    volume and energy kept."""
     scene, final, traj, rows = tank_at_rest
     assert rows["pressure L2 rel. error"]["mean"] < validation.HYDRO_PRESSURE_L2_TARGET
     assert rows["bottom-row pressure rel. error"]["mean"] < validation.HYDRO_BOTTOM_TARGET
-    assert traj.series["n_interior_flagged"].max() == 0
-    assert _wall_gap(scene, traj) > 0  # no particle in a wall
+    assert traj.series["n_interior_low_density"].max() == 0
+    assert wall_gap(scene, traj) > 0.25 * scene.geometry.dx
     volume = traj.series["volume"]
     assert np.max(np.abs(volume / volume[0] - 1)) < 0.01
     energy = traj.series["kinetic_energy"] + traj.series["potential_energy"]
     assert energy.max() <= energy[0] * (1 + 1e-3)
 
 
-def _wall_gap(scene, traj):
-    """Smallest distance of a water particle to a wall plane over all frames, m."""
-    pos = traj.stacked_frames()["position"][:, : scene.static.n_moving]
-    width = scene.geometry.tank_width
-    return float(np.minimum(np.minimum(pos[..., 0], width - pos[..., 0]), pos[..., 1]).min())
-
-
 @pytest.mark.slow
 @pytest.mark.ci
 def test_hydrostatic_tank_particles_stay_in_place(tank_at_rest):
-    """T2 (method.md): no particle moves more than 0.1 dx in 2 s (default scheme: image side
+    """T2: no particle moves more than 0.1 dx in 2 s (default scheme: image side
     walls, difference-form gradient in the interior). Measured: 0.08 dx (0.6 dx before)."""
     scene, _, traj, rows = tank_at_rest
     assert rows["max displacement / dx"]["mean"] < validation.HYDRO_DISPLACEMENT_TARGET
@@ -73,9 +62,9 @@ def test_hydrostatic_tank_particles_stay_in_place(tank_at_rest):
 @pytest.mark.slow
 @pytest.mark.ci
 def test_hydrostatic_tank_speed(tank_at_rest):
-    """T2 (method.md): max |u| < 1e-3 sqrt(gH) after 0.5 s (measured 2.7e-4; 1.07e-3 while the
+    """T2: max |u| < 1e-3 sqrt(gH) after 0.5 s (measured 2.7e-4; 1.07e-3 while the
     particles next to the walls took the difference-form gradient: the bed-corner particle
-    drifted towards the side wall, README 'Tank at rest')."""
+    drifted towards the side wall, docs/method.md, "Changes to the seed method")."""
     scene, _, traj, rows = tank_at_rest
     assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET
 
@@ -86,26 +75,11 @@ def test_hydrostatic_tank_speed(tank_at_rest):
     "T2 wall distance: the lattice starts with the first fluid row exactly 0.5 dx from each "
     "wall plane, so any motion towards a wall breaks 'no particle closer than 0.5 dx'; the "
     "closest came to 0.49 dx (0.01 dx of motion; largest displacement 0.04 dx, within the "
-    "0.1 dx target). README."))
+    "0.1 dx target). docs/validation.md."))
 def test_hydrostatic_tank_wall_distance(tank_at_rest):
     """T2: no fluid particle closer than 0.5 dx to a wall plane."""
     scene, _, traj, _ = tank_at_rest
-    assert _wall_gap(scene, traj) >= 0.5 * scene.geometry.dx
-
-
-@pytest.mark.slow
-@pytest.mark.ci
-@pytest.mark.xfail(strict=True, reason=(
-    "default (symmetric) pressure gradient at rest: a diagonal shear mode of the square "
-    "lattice grows from the bed corners after ~1.2 s (e-folding ~0.2 s, the same in float32 "
-    "and float64; absent at h = 1.2 dx, violent at 1.5 dx): max |u| 4.2e-3 sqrt(gH), "
-    "0.19 dx displacement by 2 s. README, 'Tank at rest'."))
-def test_hydrostatic_tank_at_rest_with_the_symmetric_gradient():
-    """T2 motion targets with the dam break's pressure gradient (symmetric everywhere)."""
-    scene, _, traj = _simulate("hydrostatic.toml", ["solver.interior_difference=false"])
-    rows = _hydrostatic_rows(scene, traj)
-    assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET
-    assert rows["max displacement / dx"]["mean"] < validation.HYDRO_DISPLACEMENT_TARGET
+    assert wall_gap(scene, traj) >= 0.5 * scene.geometry.dx
 
 
 def test_exact_hydrostatic_pressure_is_layered():
@@ -176,7 +150,7 @@ def _first_step(dx, overrides=()):
 def test_first_step_pressure_matches_the_potential_flow_and_converges():
     """The PPE of the first step is the t = 0+ pressure of the released column: L2 error
     3.3 % at dx = 0.016, 2.0 % at 0.008 (1.1 % at 0.004, first order), and the upper face
-    accelerates outward (0.07 g; exact 0.10 g). README "Pressure at the free surface"."""
+    accelerates outward (0.07 g; exact 0.10 g). docs/method.md, "Pressure at the free surface"."""
     err_coarse, _, _ = _first_step(0.016)
     err, accel, accel_exact = _first_step(0.008)
     assert err < 0.03
@@ -184,19 +158,9 @@ def test_first_step_pressure_matches_the_potential_flow_and_converges():
     assert 0.5 * accel_exact < accel < 1.5 * accel_exact
 
 
-def test_full_density_source_under_the_surface_pulls_the_face_in():
-    """With the density source acting on the surface rows' truncation deficit
-    (solver.surface_compression_only = false) the first-step pressure is ~24 Pa low under
-    every free surface at any dx: L2 error 7.5 % at dx = 0.008 (8.9 % at 0.016, 6.6 % at
-    0.004) and the upper face accelerates *inward* (-0.14 g; -0.36 g at 0.004)."""
-    err, accel, accel_exact = _first_step(0.008, ["solver.surface_compression_only=false"])
-    assert err > 0.05
-    assert accel < 0 < accel_exact
-
-
 @pytest.fixture(scope="module")
 def dam_break_run():
-    scene, final, traj = _simulate("dam_break.toml", ["time.frame_interval=0.01"], t_end=1.0)
+    scene, final, traj = simulate_config("dam_break.toml", ["time.frame_interval=0.01"], t_end=1.0)
     assert traj.fault == 0, traj.fault_message
     return scene, traj, run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)
 
@@ -226,7 +190,7 @@ def test_dam_break_matches_martin_moyce_after_the_gate_lag(dam_break_run):
     "run-up at the right wall, compressing the particles within 2 dx of the walls by 1.1 % "
     "(0.3 % deeper in). The volume is the mean number density of the particles with a "
     "complete kernel support; the earlier mean also took the rows under the surface, low by "
-    "truncation, which hid this (0.74 %). README."))
+    "truncation, which hid this (0.74 %). docs/validation.md."))
 def test_dam_break_volume_within_one_percent(dam_break_run):
     s = dam_break_run[1].series
     assert np.max(np.abs(s["volume"] / s["volume"][0] - 1)) < 0.01
@@ -236,7 +200,7 @@ def test_dam_break_volume_within_one_percent(dam_break_run):
 @pytest.mark.ci
 @pytest.mark.xfail(strict=True, reason=(
     "raw front vs Table 2 at dx = 0.008 is 7.4 % mean / 12.9 % max (targets 7 % / 10 %): the "
-    "simulated front leads the experiment's gate-removal lag; dT = 0.145 brings it to 1.5 %. README."))
+    "simulated front leads the experiment's gate-removal lag; dT = 0.145 brings it to 1.5 %. docs/validation.md."))
 def test_dam_break_raw_front_targets(dam_break_run):
     rows = [r for r in dam_break_run[2] if r["quantity"] == "front Z (raw)"
             and r["dataset"] == "martin_moyce_table2"]
@@ -287,10 +251,10 @@ def test_summary_has_the_run_diagnostics(tmp_path):
     "3 %), and the front differs from dx = 0.008 by 3.4 % (target 3 %; 6.2 % between 0.016 "
     "and 0.008, so the difference shrinks). Refinement moves the front further ahead of the "
     "experiment; most of the 3.4 % is built before T = 0.6 at the toe, where the exact "
-    "acceleration diverges like ln(1/y). README."))
+    "acceleration diverges like ln(1/y). docs/validation.md."))
 def test_dam_break_dx_0004_front_and_convergence():
-    _, _, fine = _simulate("dam_break.toml", ["scene.dx=0.004", "time.frame_interval=0.01"], t_end=0.4)
-    _, _, coarse = _simulate("dam_break.toml", ["time.frame_interval=0.01"], t_end=0.4)
+    _, _, fine = simulate_config("dam_break.toml", ["scene.dx=0.004", "time.frame_interval=0.01"], t_end=0.4)
+    _, _, coarse = simulate_config("dam_break.toml", ["time.frame_interval=0.01"], t_end=0.4)
     a = 0.144
     f, c = fine.series, coarse.series
     rows = validation.dam_break_report(f["time"], f["front"], f["column_height"], a)

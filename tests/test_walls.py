@@ -1,7 +1,7 @@
-"""Symmetry-image side walls (``solver.side_walls = "image"``): the images, the interpolant
+"""Symmetry-image side walls (scheme ``"jsph"``, :class:`jsph.physics.walls.MirrorWalls`): the images, the interpolant
 of the fluid state at them, the PPE with known wall values, and the tank-at-rest symmetry.
 
-The method (README, "Changes to the seed method"): a vertical wall is a symmetry plane of
+The method (docs/method.md, "Walls"): a vertical wall is a symmetry plane of
 the pressure (``dP/dn = rho (g.n - Du_n/Dt) = 0`` at a fixed vertical wall), so a side-wall
 particle carries the fluid state at its mirror image.
 """
@@ -114,28 +114,6 @@ def test_image_search_through_the_cell_list_matches_brute_force():
         got = sorted(int(i) - len(image) for i in idx[w] if len(image) <= i < len(both))
         want = sorted(np.nonzero(np.linalg.norm(fluid - image[w], axis=1) < 1.25 * DX)[0])
         assert got == want, w
-
-
-@pytest.mark.slow
-@pytest.mark.ci
-def test_tank_at_rest_corners_do_not_creep_with_image_walls():
-    """Tank at rest (H = 1 m, dx = H/36) for 1 s: with image walls no particle moves more
-    than 0.1 dx (the T2 target; with the hydrostatic-extrapolation mirror the top-corner
-    particles crept inward by 0.42 dx in 1 s, ``side_walls = "momentum"``)."""
-    from pathlib import Path
-
-    from jsph import config, rollout, scenes
-
-    cfg = config.load(Path(__file__).resolve().parents[1] / "configs" / "hydrostatic.toml",
-                      ['solver.side_walls="image"', "solver.interior_difference=false",
-                       "time.t_end=1.0"])
-    scene = scenes.build(cfg)
-    final, traj = rollout.simulate(scene, progress=False, raise_on_fault=False)
-    assert traj.fault == 0, traj.fault_message
-    m, dx = scene.static.n_moving, scene.geometry.dx
-    start = np.asarray(scene.particles.position[:m], np.float64)
-    pos = np.asarray(final.position[:m], np.float64)
-    assert np.linalg.norm(pos - start, axis=1).max() < 0.1 * dx
 
 
 def _image_part(m, side_pair, w_wall, wall_index, image_idx, s_w):
