@@ -1,15 +1,26 @@
 """Cost per step of solver variants, measured in one process (ratios are what to compare).
 
-Usage: python benchmarks/step_cost.py [N_STEPS] [REPEATS] [VARIANT ...]
+Usage: python benchmarks/step_cost.py [N_STEPS] [REPEATS] [VARIANT ...] [--readme README.md]
+                                      [--json docs/step_cost.json] [--render]
 
-Each variant is a comma-separated list of --set overrides of ``configs/dam_break.toml``
-(the empty string is the default). Every variant runs ``N_STEPS`` (default 300) steps of the
-dam break from t = 0 under ``jax.jit(rollout.unroll)``; the first call (compile + run) is
-reported separately and the run time is the median of ``REPEATS`` (default 3) further calls.
-Prints ms per step, CG iterations per step and the ratio to the first variant.
+Each variant is a comma-separated list of ``--set`` overrides of ``configs/dam_break.toml``
+(the empty string is the default). The default variants are the default solver, the soft
+free surface (``solver.free_surface="soft"``, the differentiable indicator) and the
+divergence-free source (``solver.source="divergence_free"``). Every variant runs
+``N_STEPS`` (default 300) steps of the dam break from t = 0 under
+``jax.jit(rollout.unroll)``; the first call (compile + run) is reported separately and the
+run time is the median of ``REPEATS`` (default 3) further calls. Prints ms per step, CG
+iterations per step and the ratio to the first variant, writes them with the machine
+(``platform``, CPU count, load average, JAX backend) to ``docs/step_cost.json`` and
+replaces the table between ``<!-- speed:start -->`` and ``<!-- speed:end -->`` in the README
+(``--render`` rewrites the block from the JSON without running).
 """
+import argparse
+import json
+import os
+import platform
 import statistics
-import sys
+import subprocess
 import time
 from pathlib import Path
 
@@ -17,8 +28,10 @@ import jax
 import numpy as np
 
 from jsph import config, rollout, scenes
+from jsph.io import write_marker_block
 
 ROOT = Path(__file__).resolve().parents[1]
+VARIANTS = ["", 'solver.free_surface="soft"', 'solver.source="divergence_free"']
 
 
 def measure(overrides, n_steps, repeats):
@@ -36,23 +49,72 @@ def measure(overrides, n_steps, repeats):
         times.append(time.perf_counter() - t0)
     word = int(np.bitwise_or.reduce(np.asarray(faults)))
     assert word == 0, f"{overrides}: fault word {word} ({rollout.describe_fault(word)})"
-    return first, statistics.median(times), float(np.mean(np.asarray(records["cg_iterations"])))
+    return dict(first_call_s=first, run_s=statistics.median(times),
+                cg_per_step=float(np.mean(np.asarray(records["cg_iterations"]))),
+                n_particles=int(scene.static.n), n_moving=int(scene.static.n_moving),
+                dx=scene.geometry.dx, dtype=scene.static.dtype)
 
 
-def main(argv):
-    n_steps = int(argv[1]) if len(argv) > 1 else 300
-    repeats = int(argv[2]) if len(argv) > 2 else 3
-    variants = argv[3:] or ["", 'solver.side_walls="momentum"',
-                            'solver.side_walls="momentum",solver.interior_difference=false']
+def machine() -> dict:
+    try:
+        commit = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT,
+                                capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = None
+    return dict(processor=platform.processor() or platform.machine(), system=platform.system(),
+                python=platform.python_version(), cpu_count=os.cpu_count(),
+                load_average=list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+                jax=jax.__version__, backend=jax.default_backend(),
+                device=str(jax.devices()[0].device_kind), commit=commit)
+
+
+def table(result) -> str:
+    m, rows = result["machine"], result["variants"]
+    lines = ["| variant | ms/step | CG iterations/step | ratio |", "|---|---|---|---|"]
+    for r in rows:
+        name = "default" if not r["variant"] else "`" + r["variant"].replace(",", "`, `") + "`"
+        lines.append(f"| {name} | {r['ms_per_step']:.1f} | {r['cg_per_step']:.1f} | "
+                     f"{r['ratio']:.2f} |")
+    first = rows[0]
+    device = m["backend"] if m["device"] == m["backend"] else f"{m['backend']} ({m['device']})"
+    load = ("" if m["load_average"] is None
+            else f", load average {m['load_average'][0]:.1f} at the start")
+    return ("\n".join(lines) + f"\n\n{result['n_steps']} dam-break steps from t = 0 at "
+            f"dx = {first['dx']:g} m ({first['n_moving']} moving of {first['n_particles']} "
+            f"particles, {first['dtype']}), median of {result['repeats']} runs after compilation, "
+            f"one process; JAX {m['jax']} on {device} ({m['processor']}, {m['cpu_count']} "
+            f"CPUs{load}), commit {m['commit']}. Written by "
+            "`benchmarks/step_cost.py` (also `docs/step_cost.json`).\n")
+
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("n_steps", nargs="?", type=int, default=300)
+    ap.add_argument("repeats", nargs="?", type=int, default=3)
+    ap.add_argument("variants", nargs="*", default=None)
+    ap.add_argument("--readme", default=str(ROOT / "README.md"))
+    ap.add_argument("--json", default=str(ROOT / "docs" / "step_cost.json"))
+    ap.add_argument("--render", action="store_true",
+                    help="rewrite the README block from the JSON; run nothing")
+    args = ap.parse_args()
+    if args.render:
+        write_marker_block(Path(args.readme), "speed", table(json.loads(Path(args.json).read_text())))
+        return
+    variants = args.variants or VARIANTS
+    result = dict(n_steps=args.n_steps, repeats=args.repeats, machine=machine(), variants=[])
+    print(f"{'variant':60s} {'first call s':>12s} {'ms/step':>8s} {'CG/step':>8s} {'ratio':>6s}")
     base = None
-    print(f"{'variant':70s} {'first call s':>12s} {'ms/step':>8s} {'CG/step':>8s} {'ratio':>6s}")
     for v in variants:
-        first, run, cg = measure([o for o in v.split(",") if o], n_steps, repeats)
-        per_step = 1e3 * run / n_steps
+        r = measure([o for o in v.split(",") if o], args.n_steps, args.repeats)
+        per_step = 1e3 * r["run_s"] / args.n_steps
         base = base or per_step
-        print(f"{v or '(default)':70s} {first:12.1f} {per_step:8.2f} {cg:8.1f} {per_step / base:6.2f}",
-              flush=True)
+        result["variants"].append(dict(r, variant=v, ms_per_step=per_step, ratio=per_step / base))
+        print(f"{v or '(default)':60s} {r['first_call_s']:12.1f} {per_step:8.2f} "
+              f"{r['cg_per_step']:8.1f} {per_step / base:6.2f}", flush=True)
+    Path(args.json).write_text(json.dumps(result, indent=2))
+    write_marker_block(Path(args.readme), "speed", table(result))
 
 
 if __name__ == "__main__":
-    main(sys.argv)
+    main()

@@ -7,7 +7,7 @@ free-surface flags before the impact (t < 0.26 s) and overall, interior particle
 density threshold before the impact, max interior density error before the impact, max/mean
 spray fraction, CG iterations mean/max, pressure range, max and final energy over E0.
 """
-import sys, numpy as np, time
+import sys
 from jsph import config, scenes, rollout
 t_end = float(sys.argv[1])
 for ov in sys.argv[2:]:

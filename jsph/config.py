@@ -396,3 +396,77 @@ def load(path, overrides=()) -> Config:
 def loads(text: str, overrides=()) -> Config:
     """Validate TOML text, applying ``--set`` overrides (see :func:`load`)."""
     return from_dict(apply_overrides(_parse_toml(text, "config"), overrides))
+
+
+def reference_markdown() -> str:
+    """The configuration reference as Markdown, generated from the fields above.
+
+    One table row per key (``section.key``): type, default (TOML syntax; "auto" where the
+    scene computes it), allowed values and meaning with the unit (from each field's doc),
+    then the rules that tie keys together (:func:`_check_consistency`). README.md carries
+    it between ``<!-- config:start -->`` and ``<!-- config:end -->``
+    (``python benchmarks/write_reference.py``), so the reference cannot drift from the code.
+    """
+    import re
+
+    units = r"units of dx|kg/m\^3|m\^2/s|m/s\^2|m/s|m|s"
+    pattern = re.compile(rf"^(?P<text>.*), (?P<unit>{units})(?P<thick> thick)?(?P<note> \(.*\))?$")
+
+    def meaning(doc: str) -> tuple[str, str]:
+        match = pattern.match(doc)
+        if match is None:
+            return doc, "-"
+        text = match["text"] + (" (thickness)" if match["thick"] else "") + (match["note"] or "")
+        unit = "dx" if match["unit"] == "units of dx" else match["unit"]
+        return text, unit
+
+    def number(value) -> str:
+        return "inf" if value is None else f"{value:g}"
+
+    def allowed(f: dataclasses.Field) -> str:
+        meta, base = f.metadata, field_type(f)
+        if meta.get("choices"):
+            text = ", ".join(f'`"{c}"`' for c in meta["choices"])
+        elif base == "bool":
+            text = "`true`, `false`"
+        elif meta.get("shape") == "boxes":
+            text = "list of `[x_min, x_max, y_min, y_max]`, min < max, inside the water"
+        elif base == "tuple":
+            text = "list of numbers >= 0"
+        else:
+            lo, hi = meta.get("lo"), meta.get("hi")
+            left = "(" if lo is None or meta.get("lo_open") else "["
+            right = ")" if hi is None or meta.get("hi_open") else "]"
+            kind = "integer" if base == "int" else "number"
+            text = f"{kind} in {left}{'-inf' if lo is None else number(lo)}, {number(hi)}{right}"
+        return text + (", or unset" if meta.get("optional") else "")
+
+    def default(f: dataclasses.Field) -> str:
+        value = f.default
+        if value is None:
+            return "auto"
+        return f"`{_fmt(list(value) if isinstance(value, tuple) else value)}`"
+
+    lines = ["| key | type | default | allowed | meaning | unit |",
+             "|---|---|---|---|---|---|"]
+    for section in dataclasses.fields(Config):
+        for f in dataclasses.fields(section.default_factory):
+            text, unit = meaning(f.metadata.get("doc", ""))
+            kind = {"float": "number", "int": "integer", "str": "string", "bool": "bool",
+                    "tuple": "list"}[field_type(f)]
+            text = text.replace("|", "\\|")
+            lines.append(f"| `{section.name}.{f.name}` | {kind} | {default(f)} | {allowed(f)} "
+                         f"| {text} | {unit} |")
+    lines += [
+        "",
+        "Rules between keys (checked when a config is loaded, each an error naming the key):",
+        "`scene.column_width` <= `scene.tank_width` and `scene.column_height` <= "
+        "`scene.wall_height`; every length of the scene spans at least 2 and at most 4000 "
+        "`scene.dx`; `solver.kappa_max` >= `physics.kappa`; `scene.wall_layers` covers the "
+        "kernel support (`wall_layers` >= 2 `kappa_max`); `sediment.bottom_layer` is 0 or at "
+        "least one `scene.dx` and at most `scene.column_height`; every sediment box lies inside "
+        "the water and contains a particle centre; `time.frame_interval` <= `time.t_end`. "
+        "On `jsph run --resume` only " + ", ".join(f"`{k}`" for k in RESUME_KEYS)
+        + " may change.",
+    ]
+    return "\n".join(lines) + "\n"

@@ -1,6 +1,6 @@
 """Diagnostics of a particle state: front, column height, spray, energy, volume, density error.
 
-Definitions (also in the README):
+Definitions:
 
 * **front** ``x_front`` [m]: the largest x of a fluid particle that has at least
   ``FRONT_MIN_NEIGHBORS = 3`` moving neighbours within the kernel support 2h (isolated

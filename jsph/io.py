@@ -43,6 +43,26 @@ def atomic_write_text(path, text: str):
     atomic_write_bytes(path, text.encode())
 
 
+def replace_marker_block(text: str, name: str, body: str) -> str:
+    """``text`` with the lines between ``<!-- name:start -->`` and ``<!-- name:end -->``
+    replaced by ``body`` (how the scripts in benchmarks/ write the generated tables of the
+    README and docs/). Raises ``ValueError`` if the block is missing."""
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    if start not in text or end not in text[text.find(start):]:
+        raise ValueError(f"no {start} ... {end} block")
+    return text[: text.index(start) + len(start)] + "\n" + body + text[text.index(end):]
+
+
+def write_marker_block(path, name: str, body: str):
+    """Rewrite the ``name`` block of the text file ``path`` (:func:`replace_marker_block`)."""
+    path = Path(path)
+    try:
+        text = replace_marker_block(path.read_text(), name, body)
+    except ValueError as err:
+        raise SystemExit(f"{path}: {err}") from None
+    atomic_write_text(path, text)
+
+
 def _jsonable(obj):
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}

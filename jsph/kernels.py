@@ -59,7 +59,7 @@ def lattice_number_density(h, dx, layers: int = 4):
 
     Used as the reference number density of an undisturbed particle: rest density is
     ``rho0_a = m_a sigma0``, so the density-invariant source vanishes on the initial
-    lattice exactly (method.md §0). Differentiable in h (hence in kappa).
+    lattice exactly. Differentiable in h (hence in kappa).
     ``layers`` must cover the support: ``layers * dx >= 2 h``.
     """
     idx = jnp.arange(-layers, layers + 1, dtype=jnp.result_type(h, float))

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from . import validation
-from .state import FLUID, SEDIMENT, WALL
+from .state import SEDIMENT, WALL
 
 
 def _plt():

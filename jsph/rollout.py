@@ -25,7 +25,7 @@ from jax import lax
 
 from . import diagnostics, neighbors
 from .state import SEDIMENT, Params, Particles, Static
-from .step import make_step, phase_properties, reference_number_density
+from .step import make_step, phase_properties
 
 # fault bits of the per-step fault word
 FAULT_OVERFLOW = 1        # neighbour capacity or cell capacity exceeded
@@ -215,6 +215,23 @@ def _frame(p: Particles) -> dict:
                 pressure=np.asarray(p.pressure), density=np.asarray(p.density))
 
 
+def frame_times(t0: float, t_end: float, frame_interval: float, eps: float) -> list:
+    """The frame times after ``t0`` up to ``t_end`` (every ``frame_interval``, and ``t_end``
+    itself when it is not on that grid), s."""
+    n_frames = int(math.floor((t_end + 1e-9) / frame_interval + 1e-9))
+    targets = [k * frame_interval for k in range(n_frames + 1) if k * frame_interval > t0 + eps]
+    if (not targets or targets[-1] < t_end - 1e-9) and t_end > t0 + eps:
+        targets.append(t_end)
+    return targets
+
+
+def _progress_bar(name: str, total: float):
+    """A tqdm bar over simulated time, s (advanced to the time reached, never past ``total``)."""
+    from tqdm.auto import tqdm
+    return tqdm(total=round(max(total, 0.0), 6), unit="s sim", desc=name,
+                bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
+
+
 def _grow(static: Static) -> Static:
     return static.replace(capacity=int(math.ceil(static.capacity * 1.5 / 8) * 8),
                           cell_capacity=int(math.ceil(static.cell_capacity * 1.5)))
@@ -301,35 +318,20 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
     series_chunks = [traj.series] if traj.series else []
     eps = time_tolerance(p.position.dtype, t_end)
     t0 = float(p.time)
-    n_frames = int(math.floor((t_end + 1e-9) / frame_interval + 1e-9))
-    targets = [k * frame_interval for k in range(n_frames + 1) if k * frame_interval > t0 + eps]
-    if (not targets or targets[-1] < t_end - 1e-9) and t_end > t0 + eps:
-        targets.append(t_end)
-
-    def add_frame(particles):
-        traj.final, traj.series = particles, _collect(series_chunks)
-        f = _frame(particles)
-        for k, v in f.items():
-            traj.frames[k].append(v)
-        if on_frame is not None:
-            on_frame(len(traj.frames["t"]) - 1, f, traj)
+    targets = frame_times(t0, t_end, frame_interval, eps)
 
     if particles is None and history is None:
-        add_frame(p)
+        _add_frame(traj, p, series_chunks, on_frame)
 
-    def compile_chunk(st):
-        fn = make_chunk(st, buffer_steps)
+    def compile_chunk(st):  # compile time is counted apart from the stepping time
         start = _time.perf_counter()
-        compiled = fn.lower(p, params, jnp.asarray(t_end, p.time.dtype)).compile()
+        compiled = make_chunk(st, buffer_steps).lower(
+            p, params, jnp.asarray(t_end, p.time.dtype)).compile()
         traj.compile_time_s += _time.perf_counter() - start
         return compiled
 
     chunk = compile_chunk(static)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=round(max(t_end - t0, 0.0), 6), unit="s sim", desc=scene.name,
-                   bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
+    bar = _progress_bar(scene.name, t_end - t0) if progress else None
     wall_start = _time.perf_counter()
     try:
         for target in targets:
@@ -341,14 +343,13 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
                 new, buf, count, fault = chunk(p, params, jnp.asarray(target, p.time.dtype))
                 fault = int(fault)
                 if fault & FAULT_OVERFLOW:
-                    grown = _grow(static)
-                    if grown.capacity > max_capacity:
+                    static = _grow(static)
+                    if static.capacity > max_capacity:
                         msg = (f"neighbour list overflow at t = {float(p.time):.4f} s with capacity "
-                               f"{static.capacity} (hard limit {max_capacity})")
+                               f"{traj.static.capacity} (hard limit {max_capacity})")
                         return _fail(traj, p, series_chunks, wall_start, bar, fault, msg,
                                      raise_on_fault)
-                    traj.reallocations.append((float(p.time), grown.capacity, grown.cell_capacity))
-                    static = grown
+                    traj.reallocations.append((float(p.time), static.capacity, static.cell_capacity))
                     traj.static = static
                     chunk = compile_chunk(static)
                     continue  # redo the chunk from its start state with the larger list
@@ -364,12 +365,23 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
                            f"{describe_fault(fault)}")
                     return _fail(traj, p, series_chunks, wall_start, bar, fault, msg,
                                  raise_on_fault)
-            add_frame(p)
+            _add_frame(traj, p, series_chunks, on_frame)
     except KeyboardInterrupt:
         traj.stopped_by = "KeyboardInterrupt"
         _finish(traj, p, series_chunks, wall_start, bar, completed=False)
         raise
     return _finish(traj, p, series_chunks, wall_start, bar, completed=True)
+
+
+def _add_frame(traj: Trajectory, particles: Particles, series_chunks, on_frame):
+    """Append the frame of ``particles`` and hand it to ``on_frame`` (with the trajectory so
+    far: ``traj.final`` and ``traj.series`` up to this frame)."""
+    traj.final, traj.series = particles, _collect(series_chunks)
+    f = _frame(particles)
+    for k, v in f.items():
+        traj.frames[k].append(v)
+    if on_frame is not None:
+        on_frame(len(traj.frames["t"]) - 1, f, traj)
 
 
 def _collect(series_chunks):

@@ -1,6 +1,6 @@
 """A run written to a directory: the glue between config, scene, rollout, io and plotting.
 
-``run_to_directory(config, out)`` writes (DESIGN.md §5):
+``run_to_directory(config, out)`` writes (README, "Output files"):
 
 * ``config.toml`` -- the resolved configuration (every default filled in);
 * ``frames.npz`` -- ``t [F]``, ``position [F,N,2]``, ``velocity [F,N,2]``, ``pressure [F,N]``,

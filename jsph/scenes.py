@@ -2,7 +2,7 @@
 
 * dam break (Koshizuka & Oka 1996 / Martin & Moyce 1952 geometry; seed Table 1): a water
   column ``column_width x column_height`` at the left of a tank ``tank_width`` wide;
-* hydrostatic tank: the column fills the tank (method.md T2).
+* hydrostatic tank: the column fills the tank (the tank at rest, docs/validation.md).
 
 Particles sit on the lattice ``((i + 1/2) dx, (j + 1/2) dx)``; walls are ``wall_layers``
 layers of fixed particles on the same lattice below ``y = 0`` and outside ``x = 0`` and

@@ -94,7 +94,7 @@ def height_error(t, h_column, a, *, dataset="martin_moyce_table6", gravity=9.81,
                 max=float(err.max()) if err.size else float("nan"), points=int(err.size))
 
 
-# --- targets of the validation suite (README, "Validation"; issue: accuracy in numbers) ---
+# --- targets of the validation suite (docs/validation.md) ---
 FRONT_MEAN_TARGET = 0.07      # raw mean |dZ|/Z, Table 2, T in [0.8, 3]
 FRONT_MAX_TARGET = 0.10       # raw max |dZ|/Z
 FRONT_SHIFTED_MEAN_TARGET = 0.03  # mean |dZ|/Z after the single time shift TIME_SHIFT_T
@@ -158,7 +158,7 @@ def dam_break_report(t, x_front, h_column, a, *, gravity=9.81, time_shift=None) 
     return rows
 
 
-# --- hydrostatic tank at rest (method.md T2; two-phase T7) ---
+# --- hydrostatic tank at rest (one phase, and two-phase stratified) ---
 HYDRO_PRESSURE_L2_TARGET = 0.02        # single phase; two-phase: 0.03
 HYDRO_PRESSURE_L2_TARGET_TWO_PHASE = 0.03
 HYDRO_BOTTOM_TARGET = 0.02
@@ -183,7 +183,7 @@ def hydrostatic_pressure_exact(position, rest_density, dx, gravity):
 
 
 def hydrostatic_report(frames, series, rest_density, kind, n_moving, dx, gravity, depth):
-    """Rows comparing a tank-at-rest run with the exact hydrostatic state (method.md T2/T7)."""
+    """Rows comparing a tank-at-rest run with the exact hydrostatic state (docs/validation.md)."""
     t = np.asarray(frames["t"])
     pos = np.asarray(frames["position"])[:, :n_moving]
     vel = np.asarray(frames["velocity"])[:, :n_moving]

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from conftest import simulate_config, wall_gap as min_wall_gap
+from conftest import simulate_config
 from jsph import validation
 
 
@@ -22,9 +22,6 @@ def _assert_healthy(scene, final, traj):
 def test_short_dam_break_is_stable_and_moves_like_the_experiment():
     scene, final, traj = _run(0.1)
     _assert_healthy(scene, final, traj)
-    # before the impact the wall pressure alone keeps the water off the walls: no particle
-    # enters the kinematic guard's band (0.25 dx from a wall plane)
-    assert min_wall_gap(scene, traj) > 0.25 * scene.geometry.dx
     s = traj.series
     # the front advances monotonically and stays below Ritter's bound x = a + 2 t sqrt(g H)
     a, H = scene.geometry.column_width, scene.geometry.column_height

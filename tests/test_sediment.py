@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jsph import config, rollout, scenes, validation
+from conftest import simulate_config
+from jsph import config, scenes, validation
 from jsph import run as run_mod
 from jsph.state import SEDIMENT
 from jsph.step import phase_properties
@@ -17,9 +18,7 @@ SMALL = ["scene.dx=0.016", "time.frame_interval=0.05"]
 
 
 def _run(path, overrides, t_end):
-    scene = scenes.build(config.load(ROOT / "configs" / path, overrides))
-    final, traj = rollout.simulate(scene, t_end=t_end, progress=False, raise_on_fault=False)
-    return scene, final, traj
+    return simulate_config(path, overrides, t_end=t_end)
 
 
 def test_c_equal_one_is_identical_to_single_phase():

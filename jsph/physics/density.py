@@ -1,6 +1,6 @@
 """Density by kernel summation (seed paper: density at r* by summation).
 
-Multi-phase form (Hu & Adams 2006; method.md §1.4): the *number density*
+Multi-phase form (Hu & Adams 2006; docs/method.md, "Multi-phase operators"): the *number density*
 ``sigma_a = sum_b W_ab`` [1/m^2] is summed over all neighbours (fluid, sediment and
 wall alike, phase-blind) and the mass density is ``rho_a = m_a sigma_a`` [kg/m^3], so a
 density jump between phases is not smeared across the interface. The reference

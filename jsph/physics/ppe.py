@@ -187,7 +187,6 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
     """
     w_moving, w_wall = pair_weights(pairs, density, mass, wall_volume, wall_density)
     keep = 1.0 - dirichlet
-    m = density.shape[0]
     if image is None:
         image_term = None
         image_diag = 0.0

@@ -3,7 +3,7 @@
 ``delta r_a = -D grad C_a``, ``D = A h |u_a| dt``, with the tensile-corrected concentration
 gradient ``grad C_a = sum_b V_b (1 + R (W_ab / W(dx))^n) grad_a W_ab``, R = 0.2, n = 4.
 Near the free surface only the tangential part is kept (Lind's free-surface correction),
-and the shift is capped at ``0.1 dx`` per step (method.md §7). Off when A = 0.
+and the shift is capped at ``0.1 dx`` per step. Off when A = 0.
 """
 from __future__ import annotations
 

@@ -40,7 +40,7 @@ def unanchored(pairs: Pairs, dirichlet):
     """Moving particles in clusters that contain no Dirichlet (free-surface) node, [M] bool.
 
     Walls are pure Neumann, so such a cluster has a singular PPE block (constant null
-    space); method.md §7 (third study) found every CG iteration-cap hit came from one.
+    space: CG on it does not converge (docs/method.md, "Free surface").
     The flag ``anchored`` is propagated over the moving-neighbour graph to a fixed point.
     Integer/boolean only: carries no gradient.
     """
@@ -87,7 +87,7 @@ def interior(pairs: Pairs, sigma):
     """Geometrically interior particles, [M] bool: ``div r >= 1.5`` and ``|g| h < 0.3``.
 
     Independent of the density threshold, so it can audit it: a particle flagged free
-    surface while interior is a *false* flag (method.md T1). On the initial lattice every
+    surface while interior is a *false* flag. On the initial lattice every
     particle of the top row and side has ``|g| h >= 0.53`` and every particle two rows in
     ``<= 0.07`` (h = 1.3 dx)."""
     g = kernel_gradient_sum(pairs, sigma)

@@ -29,7 +29,8 @@ def artificial(pairs: Pairs, velocity, density, mass, alpha, sound_speed):
     """Monaghan (1992) artificial viscosity between *approaching* moving pairs:
 
     ``Pi_ab = -alpha c h (u_ab . r_ab) / (rho_bar (r_ab^2 + eta^2))`` if ``u_ab . r_ab < 0``,
-    ``a_a = -sum_b m_b Pi_ab grad_a W_ab``; wall pairs excluded (method.md §7, fourth study).
+    ``a_a = -sum_b m_b Pi_ab grad_a W_ab``; wall pairs excluded
+    (docs/method.md, "Changes to the seed method").
     Returns [M, 2] m/s^2.
     """
     u_ab = velocity[:, None, :] - pairs.gather(velocity)

@@ -64,12 +64,12 @@ def is_horizontal(wall_position, tank):
 
 
 def gravity_shift(wall_position, gravity, dt):
-    """Wall positions moved by the gravity predictor ``-g dt^2`` (method.md §7, second study).
+    """Wall positions moved by the gravity predictor ``-g dt^2``.
 
     In the predicted configuration the fluid has fallen by ``g dt^2`` relative to fixed walls;
     with mirror walls the wall's reaction to gravity is already in the Neumann flux, so the
     walls are moved with the fluid when rho* and div u* are evaluated, which avoids counting
-    it twice (first-step bed pressure 1240 Pa -> 822 Pa against ~860 Pa, method.md §7).
+    it twice (docs/method.md, "Walls").
     """
     return wall_position.at[:, 1].add(-gravity * dt * dt)
 
@@ -79,7 +79,7 @@ def guard(position, velocity, tank, dx):
     ``0.25 dx`` of a tank wall plane (x = tank[0], x = tank[1], y = tank[2], and the lid
     y = tank[3], inf if open).
 
-    The backstop against wall penetration (method.md §7). Returns [M, 2] m/s.
+    The backstop against wall penetration (docs/method.md, "Walls"). Returns [M, 2] m/s.
     """
     x_left, x_right, y_bottom, y_top = tank
     band = 0.25 * dx
