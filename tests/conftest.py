@@ -48,6 +48,13 @@ def simulate():
     return simulate_config
 
 
+@pytest.fixture(scope="session")
+def dam_break_one_second():
+    """The default dam break (configs/dam_break.toml) to 1 s, run once per session:
+    ``(scene, final, trajectory)``."""
+    return simulate_config("dam_break.toml", t_end=1.0)
+
+
 def wall_gap(scene, traj):
     """Smallest distance of a moving particle to a tank wall plane (side walls and bed)
     over all frames of ``traj``, m."""

@@ -159,8 +159,8 @@ def test_first_step_pressure_matches_the_potential_flow_and_converges():
 
 
 @pytest.fixture(scope="module")
-def dam_break_run():
-    scene, final, traj = simulate_config("dam_break.toml", ["time.frame_interval=0.01"], t_end=1.0)
+def dam_break_run(dam_break_one_second):
+    scene, final, traj = dam_break_one_second
     assert traj.fault == 0, traj.fault_message
     return scene, traj, run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)
 
