@@ -10,7 +10,7 @@ Parts (default: all, a few minutes on 2 CPU cores):
 * ``hydrostatic`` -- the tank at rest, ``configs/hydrostatic.toml`` (2 s), against the exact
   hydrostatic state (:func:`jsph.validation.hydrostatic_report`: pressure L2 and bottom-row
   error, max |u|/sqrt(gH) after the settle time, max displacement / dx, interior
-  free-surface flags), plus the closest approach to a wall plane, the volume drift and the
+  particles below the free-surface threshold), plus the closest approach to a wall plane, the volume drift and the
   energy;
 * ``stratified`` -- the same for the two-phase tank, ``configs/stratified.toml`` (with the
   interface spread);

@@ -209,9 +209,12 @@ def hydrostatic_report(frames, series, rest_density, kind, n_moving, dx, gravity
             row("bottom-row pressure rel. error", bottom_err, HYDRO_BOTTOM_TARGET),
             row(f"max |u|/sqrt(gH), t >= {HYDRO_SETTLE_TIME:g} s", speed, HYDRO_SPEED_TARGET),
             row("max displacement / dx", disp, HYDRO_DISPLACEMENT_TARGET),
-            row("interior free-surface flags (max)",
-                float(np.max(series["n_interior_flagged"])) if len(series.get("time", [])) else 0.0,
-                0.5)]
+            # interior particles below the free-surface threshold (eq. 8): the holes the
+            # seed's detector would flag, i.e. water decompressed at rest (scheme "jsph" never
+            # flags them, so its flag count would be zero by construction)
+            row("interior particles below beta sigma0 (max)",
+                float(np.max(series["n_interior_low_density"]))
+                if len(series.get("time", [])) else 0.0, 0.5)]
     if two_phase:
         sed_y0 = np.where(kind == 1, pos[0, :, 1], -np.inf)
         top = np.isclose(sed_y0, sed_y0.max())

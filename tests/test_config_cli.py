@@ -79,8 +79,10 @@ def test_cli_run_writes_every_output(tmp_path):
     assert frames["position"].shape[0] == len(frames["t"]) == 6
     assert frames["kind"].shape == (frames["position"].shape[1],)
     np.testing.assert_allclose(frames["t"], np.arange(6) * 0.01, atol=1e-6)
-    # the resolved config reproduces the run's settings
-    assert jsph.load_config(out / "config.toml").time.t_end == 0.05
+    # the resolved config reproduces the run's settings, and names the scheme
+    resolved = jsph.load_config(out / "config.toml")
+    assert resolved.time.t_end == 0.05 and resolved.solver.scheme == "jsph"
+    assert 'scheme = "jsph"' in (out / "config.toml").read_text()
     # an existing folder is not overwritten without --force
     again = _jsph("run", str(ROOT / "configs" / "dam_break.toml"), "--out", str(out),
                   "--set", "time.t_end=0.05", cwd=tmp_path)

@@ -67,8 +67,8 @@ def test_dam_break_two_seconds_dx_0008(two_seconds):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     "spray target over 2 s at dx = 0.008: the backwash and the second impact shed more than "
-    "5 % of the water as spray (7.4 % before the stage refactor; 8.2 % in the c = 1 run of "
-    "the sediment sweep). docs/validation.md."))
+    "5 % of the water as spray (7.6 % in the c = 1 run of benchmarks/sediment_sweep.py, the "
+    "same flow; docs/validation.md)."))
 def test_dam_break_two_seconds_spray_target(two_seconds):
     scene, final, traj = two_seconds
     assert traj.series["spray_fraction"].max() <= SPRAY_TARGET

@@ -100,7 +100,7 @@ def test_two_phase_stratified_tank_at_rest(stratified_run):
     rows = {r["quantity"]: r for r in run_mod.validation_rows(scene, frames, traj.series)}
     assert rows["pressure L2 rel. error"]["mean"] < validation.HYDRO_PRESSURE_L2_TARGET_TWO_PHASE
     assert rows["interface spread / dx"]["mean"] < validation.HYDRO_INTERFACE_TARGET
-    assert rows["interior free-surface flags (max)"]["mean"] == 0
+    assert rows["interior particles below beta sigma0 (max)"]["mean"] == 0
     # the pressure slope is rho_s g in the sediment and rho_f g in the water (fit per layer)
     m = scene.static.n_moving
     y, p = frames["position"][0, :m, 1], frames["pressure"][-1, :m]
