@@ -67,3 +67,67 @@ def test_vmap_over_params_matches_single_runs():
         np.testing.assert_allclose(np.asarray(pos_b[k]), np.asarray(pos), rtol=0, atol=1e-6)
     # the two members really differ (the vmapped axis is not ignored)
     assert float(jnp.max(jnp.abs(pos_b[0] - pos_b[1]))) > 1e-4
+
+
+# ---------------------------------------------------------------- jit + vmap of the PPE operator
+# jax 0.10.2 on CPU miscompiles jit(vmap(f)) when f adds two row reductions of different widths
+# that both broadcast the batched input, f(p) = sum(A (p_a - p_b), 1) + sum(B p_a, 1): the
+# batched result differs from the eager one by the size of the entries. The PPE matvec with
+# image side walls has exactly that shape (the Laplacian over K neighbours plus the side-wall
+# rows over Cs pairs), so the operator applied to a batch of vectors under jit is wrong, while
+# a vmap over Params (the operator's weights batched too) is not affected (test above).
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "XLA CPU (jax 0.10.2): jit(vmap(.)) of sum(A*(p[:,None]-p[idx]),1) + sum(B*p[:,None],1) "
+    "is wrong (relative error of order 1); eager vmap and per-column jit agree. Remove the "
+    "xfail when JAX fixes it."))
+def test_jax_jit_vmap_of_two_broadcast_row_sums():
+    rng = np.random.default_rng(0)
+    m, k1, k2 = 64, 16, 16
+    A = jnp.asarray(rng.random((m, k1)), jnp.float32)
+    B = jnp.asarray(rng.random((m, k2)), jnp.float32)
+    idx = jnp.asarray(rng.integers(0, m, (m, k1)), jnp.int32)
+
+    def f(p):
+        return jnp.sum(A * (p[:, None] - p[idx]), axis=1) + jnp.sum(B * p[:, None], axis=1)
+
+    eye = jnp.eye(m, dtype=jnp.float32)
+    eager = np.asarray(jax.vmap(f)(eye))
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.vmap(f))(eye)), eager,
+                               rtol=1e-5, atol=1e-5 * np.abs(eager).max())
+
+
+def _ppe_operator_at_start(scene):
+    """The PPE matvec of the dam break's first step (image side walls), and M."""
+    from jsph import neighbors, schemes, step
+    from jsph.physics import ppe
+    st, params = scene.static, scene.params
+    p = step.phase_properties(scene.particles, params, st.fluid_mass, st.fluid_rest_density)
+    grid = neighbors.make_grid(st.domain_lo, st.domain_hi, st.cutoff)
+    nbrs = neighbors.build(p.position, n_rows=st.n_moving, cutoff=st.cutoff, grid=grid,
+                           capacity=st.capacity, cell_capacity=st.cell_capacity)
+    scheme = schemes.get(st.scheme)
+    walls = scheme.walls(st)
+    predicted = step.predict(p, nbrs, params, st, step.time_step(p, params, st))
+    state = step.predicted_state(predicted, p, nbrs, params, st, scheme, walls)
+    matvec, _, _ = ppe.operator(state.pairs, density=state.density, mass=predicted.mass,
+                                dirichlet=state.surface.dirichlet, image=state.walls.image,
+                                wall_volume=state.walls.wall_volume,
+                                wall_density=state.walls.wall_density)
+    return matvec, st.n_moving
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the PPE matvec with image side walls has the shape XLA CPU miscompiles under jit(vmap(.)) "
+    "(previous test): the assembled matrix is wrong; the fix is a formulation without the two "
+    "broadcast row sums (the sweeps issue)."))
+def test_ppe_operator_on_a_batch_of_vectors_under_jit():
+    """``jit(vmap(matvec))`` over the unit vectors assembles the same matrix as ``matvec``
+    applied column by column under ``jit`` (float32 round-off)."""
+    matvec, m = _ppe_operator_at_start(_scene("float32", "solver.neighbor_capacity=64"))
+    eye = jnp.eye(m, dtype=jnp.float32)
+    column = jax.jit(matvec)
+    by_columns = np.stack([np.asarray(column(eye[i])) for i in range(m)])
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.vmap(matvec))(eye)), by_columns,
+                               rtol=1e-5, atol=1e-5 * np.abs(by_columns).max())

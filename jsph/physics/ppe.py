@@ -164,27 +164,12 @@ def _pcg(matvec, b, inv_diag, threshold_norm, maxiter):
     return x, k
 
 
-def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure_guess,
-          tol: float, maxiter: int, image=None, wall_volume=None, wall_density=None):
-    """Solve the PPE for the moving particles' pressure [M] Pa.
-
-    Args:
-      density: [M] rho*_a; mass: [M] m_a; source: [M] s_a;
-      wall_jump: [M, K] ``P_w - P_a`` on wall pairs (0 for plain Neumann);
-      image: optional :class:`~jsph.physics.walls.ImageCoupling`, the side-wall pairs
-        whose wall pressure is the image ``P_w = sum_f s_wf P_f`` of the unknown pressure
-        (symmetry-plane walls). The coupling enters as the gradient of
-        ``1/4 sum_(a,w) w_aw (P_a - P_w)^2``, a sum of squares, so the matrix stays
-        symmetric positive (semi-)definite; on the lattice (``P_w`` = the pressure of the
-        fluid particle at the image) it is exactly ``sum_w w_aw (P_a - P_w)`` in every row;
-      wall_volume, wall_density: optional [M, K] wall volume and density (see
-        :func:`pair_weights`);
-      dirichlet: [M] indicator S in [0, 1] (1: P = 0);
-      pressure_guess: [M] warm start (previous pressure), used as a correction from
-        zero so the implicit adjoint solve is not corrupted (a warm start passed into the
-        differentiated solve would enter its adjoint).
-    Returns: pressure [M], :class:`SolveInfo`.
-    """
+def operator(pairs: Pairs, *, density, mass, dirichlet, image=None, wall_volume=None,
+             wall_density=None):
+    """The PPE matrix ``A = (I-S) L (I-S) + S`` as a matvec (module docstring; arguments as
+    :func:`solve`). Returns ``(matvec, diag, w_wall)``: ``matvec(q)`` [M] -> [M], the
+    diagonal [M] (Jacobi preconditioner) and the wall-pair weights [M, K] of the known
+    (bed/lid) jumps on the right-hand side (zero on the image pairs)."""
     w_moving, w_wall = pair_weights(pairs, density, mass, wall_volume, wall_density)
     keep = 1.0 - dirichlet
     if image is None:
@@ -211,8 +196,36 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
     def matvec(q):
         return keep * laplacian(keep * q) + dirichlet * q
 
-    rhs = keep * (-(mass / density) * source + jnp.sum(w_wall * wall_jump, axis=1))
     diag = keep**2 * (jnp.sum(w_moving, axis=1) + image_diag) + dirichlet
+    return matvec, diag, w_wall
+
+
+def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure_guess,
+          tol: float, maxiter: int, image=None, wall_volume=None, wall_density=None):
+    """Solve the PPE for the moving particles' pressure [M] Pa.
+
+    Args:
+      density: [M] rho*_a; mass: [M] m_a; source: [M] s_a;
+      wall_jump: [M, K] ``P_w - P_a`` on wall pairs (0 for plain Neumann);
+      image: optional :class:`~jsph.physics.walls.ImageCoupling`, the side-wall pairs
+        whose wall pressure is the image ``P_w = sum_f s_wf P_f`` of the unknown pressure
+        (symmetry-plane walls). The coupling enters as the gradient of
+        ``1/4 sum_(a,w) w_aw (P_a - P_w)^2``, a sum of squares, so the matrix stays
+        symmetric positive (semi-)definite; on the lattice (``P_w`` = the pressure of the
+        fluid particle at the image) it is exactly ``sum_w w_aw (P_a - P_w)`` in every row;
+      wall_volume, wall_density: optional [M, K] wall volume and density (see
+        :func:`pair_weights`);
+      dirichlet: [M] indicator S in [0, 1] (1: P = 0);
+      pressure_guess: [M] warm start (previous pressure), used as a correction from
+        zero so the implicit adjoint solve is not corrupted (a warm start passed into the
+        differentiated solve would enter its adjoint).
+    Returns: pressure [M], :class:`SolveInfo`.
+    """
+    matvec, diag, w_wall = operator(pairs, density=density, mass=mass, dirichlet=dirichlet,
+                                    image=image, wall_volume=wall_volume,
+                                    wall_density=wall_density)
+    keep = 1.0 - dirichlet
+    rhs = keep * (-(mass / density) * source + jnp.sum(w_wall * wall_jump, axis=1))
     inv_diag = lax.stop_gradient(jnp.where(diag > 0.0, 1.0 / jnp.where(diag > 0, diag, 1.0), 1.0))
 
     q0 = lax.stop_gradient(keep * pressure_guess)
