@@ -266,7 +266,19 @@ def check_start(particles: Particles, static: Static):
                          f"the domain {static.domain_lo} - {static.domain_hi} m")
 
 
-def _start(p: Particles, static: Static, history: Trajectory | None) -> Trajectory:
+def _start(scene, params: Params, particles: Particles | None, history: Trajectory | None):
+    """The checked start state (phase properties from ``params``), the Static and the
+    trajectory a run appends to: a new one, or a copy of ``history`` (resume)."""
+    static = scene.static if history is None else history.static
+    p = particles if particles is not None else (
+        scene.particles if history is None else history.final)
+    check_start(p, static)
+    check_params(params, static)
+    p = phase_properties(p, params, static.fluid_mass, static.fluid_rest_density)
+    return p, static, _trajectory(p, static, history)
+
+
+def _trajectory(p: Particles, static: Static, history: Trajectory | None) -> Trajectory:
     """The trajectory a run appends to: a new one, or a copy of ``history`` (resume)."""
     if history is None:
         frames = {k: [] for k in FRAME_KEYS}
@@ -288,33 +300,22 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
     """Run a scene to ``t_end`` and return ``(final_particles, trajectory)``.
 
     Args:
-      scene: a :class:`jsph.scenes.Scene`.
-      params: parameters (default ``scene.params``).
+      scene: a :class:`jsph.scenes.Scene`; params: default ``scene.params``;
       t_end, frame_interval: s (defaults from the scene's config).
-      on_frame: called as ``on_frame(index, frame_dict, trajectory)`` for every frame
-        as soon as it exists (frame 0 is the initial state); ``trajectory.final`` and
-        ``trajectory.series`` are then the state and the per-step series up to that frame.
-      raise_on_fault: raise :class:`SimulationError` on a fault (else return with
-        ``trajectory.fault`` set).
-      particles: start state (default the scene's, or ``history.final``); checked by
-        :func:`check_start`.
-      history: a :class:`Trajectory` to continue (resume): its frames, series,
-        re-allocations, times and neighbour allocation (``history.static``) are kept and
-        extended, so the result equals a run that was never stopped.
-      should_stop: polled between chunks; a true value ends the run early (interruption)
-        and is recorded as ``trajectory.stopped_by`` (a string such as ``"SIGINT"`` as is).
+      on_frame: ``on_frame(index, frame_dict, trajectory)`` for every frame as soon as it
+        exists (frame 0: the initial state), with the state and series up to that frame.
+      raise_on_fault: raise :class:`SimulationError` (else return with ``trajectory.fault``).
+      particles: start state (default the scene's, or ``history.final``; :func:`check_start`).
+      history: a :class:`Trajectory` to continue (resume): its frames, series, re-allocations
+        and neighbour allocation are kept and extended, as if the run had never stopped.
+      should_stop: polled between chunks; a true value ends the run early and is recorded
+        as ``trajectory.stopped_by`` (a string such as ``"SIGINT"`` as is).
     """
-    cfg = scene.config
     params = scene.params if params is None else params
-    t_end = cfg.time.t_end if t_end is None else float(t_end)
-    frame_interval = cfg.time.frame_interval if frame_interval is None else float(frame_interval)
-    static = scene.static if history is None else history.static
-    p = particles if particles is not None else (
-        scene.particles if history is None else history.final)
-    check_start(p, static)
-    check_params(params, static)
-    p = phase_properties(p, params, static.fluid_mass, static.fluid_rest_density)
-    traj = _start(p, static, history)
+    t_end = scene.config.time.t_end if t_end is None else float(t_end)
+    frame_interval = (scene.config.time.frame_interval if frame_interval is None
+                      else float(frame_interval))
+    p, static, traj = _start(scene, params, particles, history)
     series_chunks = [traj.series] if traj.series else []
     eps = time_tolerance(p.position.dtype, t_end)
     t0 = float(p.time)
