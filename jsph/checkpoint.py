@@ -8,9 +8,10 @@ interrupted; after a numerical fault it holds the last good frame. Arrays:
   ``step`` included, with the pressure [Pa] (the PPE warm start) and the acceleration
   [m/s^2] (the force criterion of the next time step);
 * ``series.<name>``: the per-step diagnostics up to that state;
-* ``capacity``, ``cell_capacity``: the neighbour allocation in use, restored so that the
+* ``capacity``, ``cell_capacity``, ``image_capacity``, ``side_capacity``: the list
+  allocation in use (:data:`jsph.rollout.ALLOCATION_FIELDS`), restored so that the
   continued run does the same arithmetic as one that was never stopped;
-* ``reallocations [R, 3]``: (t [s], capacity, cell_capacity) of the re-allocations so far;
+* ``reallocations [R, 5]``: (t [s], and the four sizes) of the re-allocations so far;
 * ``n_frames``: how many frames of ``frames.npz`` belong to this state (later ones, from a
   run killed between two checkpoint writes, are dropped on resume);
 * ``completed``, ``fault``, ``fault_message``, ``compile_time_s``, ``wall_time_s`` [s],
@@ -27,10 +28,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import io
-from .rollout import FRAME_KEYS, Trajectory
+from .rollout import ALLOCATION_FIELDS, FRAME_KEYS, Trajectory
 from .state import Particles
 
-FORMAT = 1
+FORMAT = 2  # 2: the side-wall image list sizes
 
 
 class ResumeError(ValueError):
@@ -42,9 +43,10 @@ def arrays(traj: Trajectory, *, n_frames: int, resumed_at=()) -> dict:
     out = {f"particles.{f.name}": np.asarray(getattr(traj.final, f.name))
            for f in dataclasses.fields(Particles)}
     out.update({f"series.{k}": np.asarray(v) for k, v in traj.series.items()})
-    out.update(format=FORMAT, capacity=traj.static.capacity,
-               cell_capacity=traj.static.cell_capacity,
-               reallocations=np.asarray(traj.reallocations, float).reshape(-1, 3),
+    out.update({name: getattr(traj.static, name) for name in ALLOCATION_FIELDS})
+    out.update(format=FORMAT,
+               reallocations=np.asarray(traj.reallocations, float).reshape(
+                   -1, 1 + len(ALLOCATION_FIELDS)),
                n_frames=n_frames, completed=traj.completed, fault=traj.fault,
                fault_message=traj.fault_message, compile_time_s=traj.compile_time_s,
                wall_time_s=traj.wall_time_s, resumed_at=np.asarray(resumed_at, float))
@@ -88,9 +90,8 @@ class Saved:
             frames=self.frames, final=particles,
             series={k.split(".", 1)[1]: v for k, v in a.items() if k.startswith("series.")},
             compile_time_s=float(a["compile_time_s"]), wall_time_s=float(a["wall_time_s"]),
-            reallocations=[(float(t), int(k), int(c)) for t, k, c in a["reallocations"]],
-            static=scene.static.replace(capacity=int(a["capacity"]),
-                                        cell_capacity=int(a["cell_capacity"])))
+            reallocations=[(float(r[0]), *(int(v) for v in r[1:])) for r in a["reallocations"]],
+            static=scene.static.replace(**{name: int(a[name]) for name in ALLOCATION_FIELDS}))
 
 
 def load(folder) -> Saved:

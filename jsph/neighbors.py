@@ -87,11 +87,13 @@ def compact_rows(mask, values, capacity: int, pad: int):
 
 
 def build(position, *, n_rows: int, cutoff: float, grid: Grid, capacity: int,
-          cell_capacity: int) -> NeighborList:
+          cell_capacity: int, targets_from: int = 0) -> NeighborList:
     """Build the neighbour list of the first ``n_rows`` particles (pure, jit-able).
 
     Args:
       position: [N, 2] m.
+      targets_from: only particles with index >= this are listed as neighbours (0: all;
+        ``n_rows``: the rows search the other particles only, as the side-wall images do).
     """
     n = position.shape[0]
     nx, ny = grid.shape
@@ -122,7 +124,7 @@ def build(position, *, n_rows: int, cutoff: float, grid: Grid, capacity: int,
     r_ab = position[:n_rows, None, :] - pos_pad[cand]
     r2 = jnp.sum(r_ab * r_ab, axis=-1)
     self_index = jnp.arange(n_rows, dtype=jnp.int32)[:, None]
-    mask = (cand < n) & (cand != self_index) & (r2 < cutoff * cutoff)
+    mask = (cand < n) & (cand >= targets_from) & (cand != self_index) & (r2 < cutoff * cutoff)
 
     idx, count = compact_rows(mask, cand, capacity, pad=n)
     return NeighborList(

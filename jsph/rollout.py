@@ -35,6 +35,7 @@ FAULT_CG = 8              # PPE solve hit the iteration cap
 FAULT_SKIN = 16           # a particle moved more than half the skin in one step
 FAULT_DT = 32             # the time step collapsed (the run would crawl or hang)
 FAULT_KAPPA = 64          # params.kappa above static.kappa_max (the list would miss neighbours)
+FAULT_WALL_OVERFLOW = 128  # a side-wall image list (image or side-pair capacity) exceeded
 DT_COLLAPSE = 1e-6        # ... below this fraction of dt_max (not clipped to a frame time)
 FAULT_NAMES = {FAULT_OVERFLOW: "neighbour-list overflow", FAULT_DOMAIN: "particle left the domain",
                FAULT_NONFINITE: "NaN/Inf in the state", FAULT_CG: "CG did not converge",
@@ -42,7 +43,11 @@ FAULT_NAMES = {FAULT_OVERFLOW: "neighbour-list overflow", FAULT_DOMAIN: "particl
                FAULT_DT: f"time step collapsed (below {DT_COLLAPSE:g} dt_max, or too small to advance "
                          "the time)",
                FAULT_KAPPA: "params.kappa exceeds static.kappa_max (the neighbour list would "
-                            "miss neighbours)"}
+                            "miss neighbours)",
+               FAULT_WALL_OVERFLOW: "side-wall image list overflow"}
+#: the list sizes of a Static that a run re-allocates on overflow (in this order in
+#: ``Trajectory.reallocations`` and checkpoint.npz)
+ALLOCATION_FIELDS = ("capacity", "cell_capacity", "image_capacity", "side_capacity")
 
 
 class SimulationError(RuntimeError):
@@ -104,7 +109,8 @@ def make_advance(static: Static):
         inside = jnp.all((pos > jnp.asarray(static.domain_lo)) & (pos < jnp.asarray(static.domain_hi)))
         # kappa may be traced (grad, vmap): a kappa the list was not built for is a fault
         too_wide = params.kappa > static.kappa_max * (1.0 + 1e-6)
-        fault = (jnp.where(nbrs.overflow | info.image_overflow, FAULT_OVERFLOW, 0)
+        fault = (jnp.where(nbrs.overflow, FAULT_OVERFLOW, 0)
+                 | jnp.where(info.image_overflow, FAULT_WALL_OVERFLOW, 0)
                  | jnp.where(too_wide, FAULT_KAPPA, 0)
                  | jnp.where(nbrs.out_of_domain | ~inside, FAULT_DOMAIN, 0)
                  | jnp.where(finite, 0, FAULT_NONFINITE)
@@ -177,7 +183,8 @@ class Trajectory:
       final: the last good :class:`Particles`.
       compile_time_s, wall_time_s: compile and stepping wall time, s (summed over the
         parts of a resumed run).
-      reallocations: list of (time, capacity, cell_capacity) neighbour re-allocations.
+      reallocations: list of (time, capacity, cell_capacity, image_capacity, side_capacity),
+        the list re-allocations (:data:`ALLOCATION_FIELDS`).
       fault: 0 if the run completed, else the fault word; ``fault_message``.
       static: the Static the run ended with (after re-allocations).
       completed: the run reached ``t_end``.
@@ -232,9 +239,23 @@ def _progress_bar(name: str, total: float):
                 bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
 
 
-def _grow(static: Static) -> Static:
-    return static.replace(capacity=int(math.ceil(static.capacity * 1.5 / 8) * 8),
-                          cell_capacity=int(math.ceil(static.cell_capacity * 1.5)))
+def _grow(static: Static, fault: int) -> Static:
+    """The lists that overflowed (``fault`` bits), 1.5x larger: the neighbour and cell
+    lists (:data:`FAULT_OVERFLOW`), the side-wall image lists (:data:`FAULT_WALL_OVERFLOW`)."""
+    def up(n, multiple=8):
+        return int(math.ceil(n * 1.5 / multiple) * multiple)
+    if fault & FAULT_OVERFLOW:
+        static = static.replace(capacity=up(static.capacity),
+                                cell_capacity=int(math.ceil(static.cell_capacity * 1.5)))
+    if fault & FAULT_WALL_OVERFLOW:
+        static = static.replace(image_capacity=up(static.image_capacity, 2),
+                                side_capacity=up(static.side_capacity))
+    return static
+
+
+def allocation(static: Static) -> tuple:
+    """The list sizes of ``static`` (:data:`ALLOCATION_FIELDS`)."""
+    return tuple(int(getattr(static, name)) for name in ALLOCATION_FIELDS)
 
 
 def check_params(params: Params, static: Static):
@@ -343,16 +364,18 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
                     return _finish(traj, p, series_chunks, wall_start, bar, completed=False)
                 new, buf, count, fault = chunk(p, params, jnp.asarray(target, p.time.dtype))
                 fault = int(fault)
-                if fault & FAULT_OVERFLOW:
-                    static = _grow(static)
+                if fault & (FAULT_OVERFLOW | FAULT_WALL_OVERFLOW):
+                    static = _grow(static, fault)
                     if static.capacity > max_capacity:
                         msg = (f"neighbour list overflow at t = {float(p.time):.4f} s with capacity "
                                f"{traj.static.capacity} (hard limit {max_capacity})")
                         return _fail(traj, p, series_chunks, wall_start, bar, fault, msg,
                                      raise_on_fault)
-                    traj.reallocations.append((float(p.time), static.capacity, static.cell_capacity))
+                    traj.reallocations.append((float(p.time), *allocation(static)))
                     traj.static = static
+                    recompile_start = _time.perf_counter()
                     chunk = compile_chunk(static)
+                    wall_start += _time.perf_counter() - recompile_start  # not stepping time
                     continue  # redo the chunk from its start state with the larger list
                 count = int(count)
                 if count == 0 and not fault:

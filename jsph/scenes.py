@@ -85,6 +85,20 @@ def wall_particles(tank_width, wall_height, dx, layers, lid=False):
     return np.concatenate(parts)
 
 
+def side_capacity(fluid, walls, tank, support, multiple: int = 8) -> int:
+    """Slots for the (fluid, side-wall) pairs of a step (``Static.side_capacity``): 2.5
+    times the pairs within ``support`` of the start state plus 128, rounded up (the
+    default dam break's run-up on the far wall needs about 2x); the rollout grows it if a
+    step has more (an overflow, never a drop). Every CG iteration pays for every slot."""
+    x, y = walls[:, 0], walls[:, 1]
+    side = walls[(y > tank[2]) & (y < tank[3]) & ((x < tank[0]) | (x > tank[1]))]
+    count = 0
+    for start in range(0, len(fluid), 512):
+        d = fluid[start:start + 512, None, :] - side[None, :, :]
+        count += int(((d**2).sum(-1) < support**2).sum())
+    return int(math.ceil((2.5 * count + 128) / multiple) * multiple)
+
+
 def sediment_mask(position, config: Config):
     """Which water particles are sediment (``[sediment]`` section), [n] bool: centres
     inside a box, below ``bottom_layer``, or drawn with probability ``random_fraction``."""
@@ -126,17 +140,18 @@ def build(config: Config) -> Scene:
     cutoff = 2.0 * kappa_max * dx + skin
     capacity = sv.neighbor_capacity or max(16, estimate_capacity(
         position, n_rows=n_moving, cutoff=cutoff, margin=1.5))
+    tank = (0.0, s.tank_width, 0.0, _cells(s.wall_height, dx) * dx if s.lid else math.inf)
     layers = s.wall_layers
     margin = 2.0 * cutoff
     height_scale = math.sqrt(2.0 * max(ph.gravity, 1e-12) * s.column_height)
     static = Static(
         n=n, n_moving=n_moving, dx=dx, kappa_max=kappa_max, capacity=capacity,
         cell_capacity=int(max(8, math.ceil(1.6 * (cutoff / dx) ** 2))),
-        skin=skin,
+        skin=skin, side_capacity=side_capacity(fluid, walls, tank, 2.0 * kappa_max * dx),
         domain_lo=(-layers * dx - margin, -layers * dx - margin),
         domain_hi=(s.tank_width + layers * dx + margin,
                    s.wall_height + (layers * dx if s.lid else 0.0) + margin),
-        tank=(0.0, s.tank_width, 0.0, _cells(s.wall_height, dx) * dx if s.lid else math.inf),
+        tank=tank,
         cg_tol=sv.cg_tol, cg_maxiter=sv.cg_maxiter, scheme=sv.scheme, source=sv.source,
         free_surface=sv.free_surface, dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx, fluid_rest_density=ph.rho0)
     params = Params(

@@ -139,6 +139,8 @@ class Static:
       capacity: neighbour slots per particle K.
       cell_capacity: particle slots per binning cell.
       skin: Verlet skin added to the cutoff, m.
+      image_capacity: fluid particles inside each side-wall image's interpolant support (Ki).
+      side_capacity: (fluid, side-wall) pairs listed per step, all rows together (E).
       domain_lo, domain_hi: (x, y) corners of the binning grid, m; particles outside
         are reported (never silently dropped).
       tank: (x_left, x_right, y_bottom, y_lid) wall planes of the tank, m (y_lid = inf: open).
@@ -159,6 +161,8 @@ class Static:
     capacity: int = 40
     cell_capacity: int = 16
     skin: float = 0.0
+    image_capacity: int = 6
+    side_capacity: int = 512
     domain_lo: tuple = (0.0, 0.0)
     domain_hi: tuple = (1.0, 1.0)
     tank: tuple = (0.0, 1.0, 0.0, float("inf"))

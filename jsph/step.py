@@ -25,7 +25,7 @@ import jax.numpy as jnp
 from . import kernels, schemes
 from .neighbors import NeighborList, max_displacement
 from .pairs import Pairs, pair_geometry
-from .physics import density, ppe, pressure, shifting, surface, viscosity
+from .physics import density, ppe, pressure, shifting, viscosity
 from .physics.surface import FreeSurface
 from .physics.walls import WallTerms
 from .state import SEDIMENT, Params, Particles, Static
@@ -41,11 +41,11 @@ class StepInfo:
     calls interior (the audit of the literal threshold of scheme ``"seed"``; scheme
     ``"jsph"`` never flags them); ``n_interior_low_density`` counts interior particles
     below ``beta sigma0`` in either scheme (stretched, sparse regions).
-    ``image_overflow`` is set when a side-wall image list overflowed (reported as a
-    neighbour-list overflow).
+    ``image_overflow`` is set when a side-wall image list overflowed (fault
+    ``FAULT_WALL_OVERFLOW``, re-allocated by the rollout).
     ``interior_number_density`` is the mean of ``sigma^{n+1}`` over the particles with a
-    complete kernel support (geometrically interior and not a free-surface neighbour, whose
-    sigma is low by truncation: about 2 % one row under a flat surface), 1/m^2 (the volume
+    complete kernel support (geometrically interior at r* and not a free-surface neighbour at
+    r^{n+1}, whose sigma is low by truncation: about 2 % one row under a flat surface), 1/m^2 (the volume
     diagnostic); ``density_error`` is taken over the same kind of particles at r*."""
     dt: jax.Array
     cg_iterations: jax.Array
@@ -263,8 +263,10 @@ def step_info(predicted: Predicted, state: PredictedState, solve: ppe.SolveInfo,
     """Per-step diagnostics (:class:`StepInfo`)."""
     marks = state.surface
     count = lambda mask: jnp.sum(mask).astype(jnp.int32)  # noqa: E731
-    # complete kernel support at r^{n+1} (volume diagnostic): interior, not cut by the surface
-    full_support = surface.interior(moved.pairs, moved.sigma) & ~moved.near_surface
+    # complete kernel support (volume diagnostic): geometrically interior at r* (the step
+    # moves a particle by <= 0.1 dx; a second interior pass at r^{n+1} cost 5 % of the step)
+    # and no free-surface neighbour at r^{n+1}
+    full_support = marks.interior & ~moved.near_surface
     return StepInfo(
         dt=predicted.dt, cg_iterations=solve.iterations, cg_residual=solve.residual,
         n_free_surface=count(marks.free_surface), n_unanchored=count(marks.cluster),

@@ -89,3 +89,26 @@ def test_neighbour_overflow_reallocates_and_redoes_the_chunk():
     assert traj_small.static.capacity > 16 and not traj_big.reallocations
     np.testing.assert_allclose(np.asarray(final_small.position), np.asarray(final_big.position),
                                rtol=0, atol=1e-6)
+
+
+
+def test_side_wall_list_overflow_reallocates_only_those_lists():
+    """Too few side-wall pair slots set their own fault bit; the rollout grows the side-wall
+    lists (not the neighbour list) and redoes the chunk, and the result equals a run that had
+    the room from the start."""
+    import dataclasses
+    from pathlib import Path
+
+    from jsph import config, rollout, scenes
+    path = Path(__file__).resolve().parents[1] / "configs" / "dam_break.toml"
+    scene = scenes.build(config.load(path))
+    st = scene.static
+    tight = dataclasses.replace(scene, static=st.replace(side_capacity=64))
+    _, small = rollout.simulate(tight, t_end=0.02, progress=False)
+    _, big = rollout.simulate(scene, t_end=0.02, progress=False)
+    assert small.fault == 0 and small.reallocations and not big.reallocations
+    sizes = [r[1:] for r in small.reallocations]
+    assert all(r[:2] == (st.capacity, st.cell_capacity) for r in sizes)  # main list untouched
+    assert [r[3] for r in sizes] == sorted({r[3] for r in sizes}) and sizes[0][3] > 64
+    np.testing.assert_allclose(np.asarray(small.final.position), np.asarray(big.final.position),
+                               rtol=0, atol=1e-6)

@@ -73,9 +73,11 @@ def test_vmap_over_params_matches_single_runs():
 # jax 0.10.2 on CPU miscompiles jit(vmap(f)) when f adds two row reductions of different widths
 # that both broadcast the batched input, f(p) = sum(A (p_a - p_b), 1) + sum(B p_a, 1): the
 # batched result differs from the eager one by the size of the entries. The PPE matvec with
-# image side walls has exactly that shape (the Laplacian over K neighbours plus the side-wall
-# rows over Cs pairs), so the operator applied to a batch of vectors under jit is wrong, while
-# a vmap over Params (the operator's weights batched too) is not affected (test above).
+# image side walls had exactly that shape (sum_b w_ab (P_a - P_b) over K neighbours plus the
+# side-wall rows over their own pair list). It is now written in row-sum form,
+# ``rowsum(w) P_a - sum_b w_ab P_b``, with the side walls on one edge list: no broadcast of
+# the batched input inside a reduction, and the operator applied to a batch of vectors under
+# jit is right (the test after the reproduction).
 
 
 @pytest.mark.xfail(strict=True, reason=(
@@ -118,10 +120,6 @@ def _ppe_operator_at_start(scene):
     return matvec, st.n_moving
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the PPE matvec with image side walls has the shape XLA CPU miscompiles under jit(vmap(.)) "
-    "(previous test): the assembled matrix is wrong; the fix is a formulation without the two "
-    "broadcast row sums (the sweeps issue)."))
 def test_ppe_operator_on_a_batch_of_vectors_under_jit():
     """``jit(vmap(matvec))`` over the unit vectors assembles the same matrix as ``matvec``
     applied column by column under ``jit`` (float32 round-off)."""

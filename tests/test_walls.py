@@ -162,10 +162,11 @@ def test_ppe_with_image_side_walls_is_spd_and_matches_the_dense_solve(dtype, jit
         wall_index = jnp.clip(jnp.asarray(idx) - m, 0, len(wall) - 1)
         side_pair = np.asarray(pr.wall) & np.asarray(side)[np.asarray(wall_index)]
         coupling, overflow = walls.image_coupling(
-            jnp.asarray(side_pair), wall_index, image_idx, weights, side_capacity=16)
+            jnp.asarray(side_pair), wall_index, image_idx, weights,
+            side_capacity=int(np.sum(side_pair)) + 40)
         assert not bool(overflow)
-        # the compact list is exact at its capacity and flags one pair more (never drops)
-        most = int(np.sum(side_pair, axis=1).max())
+        # the edge list is exact at its capacity and flags one pair more (never drops)
+        most = int(np.sum(side_pair))
         assert not bool(walls.image_coupling(jnp.asarray(side_pair), wall_index, image_idx,
                                              weights, side_capacity=most)[1])
         assert bool(walls.image_coupling(jnp.asarray(side_pair), wall_index, image_idx,

@@ -171,7 +171,9 @@ def operator(pairs: Pairs, *, density, mass, dirichlet, image=None, wall_volume=
     diagonal [M] (Jacobi preconditioner) and the wall-pair weights [M, K] of the known
     (bed/lid) jumps on the right-hand side (zero on the image pairs)."""
     w_moving, w_wall = pair_weights(pairs, density, mass, wall_volume, wall_density)
+    m = density.shape[0]
     keep = 1.0 - dirichlet
+    row_weight = jnp.sum(w_moving, axis=1)
     if image is None:
         image_term = None
         image_diag = 0.0
@@ -179,24 +181,24 @@ def operator(pairs: Pairs, *, density, mass, dirichlet, image=None, wall_volume=
         # an image without fluid (air, P_w = 0) has no reciprocal pair: count it twice so its
         # row term is w_aw (P_a - 0), as for a found image on the lattice
         air = jnp.sum(image.weights, axis=1) == 0.0
-        w_side = image.compact(w_wall) * jnp.where(air[image.side_wall], 2.0, 1.0)  # [M, Cs]
+        w_edge = image.compact(w_wall) * jnp.where(air[image.wall], 2.0, 1.0)  # [E]
         w_wall = jnp.where(image.pair, 0.0, w_wall)
 
         def image_term(p):
-            mismatch = w_side * (p[:, None] - image.wall_pressure(p)[image.side_wall])
-            return 0.5 * jnp.sum(mismatch, axis=1) - 0.5 * image.to_fluid(image.to_walls(mismatch))
+            mismatch = w_edge * (p[image.row] - image.edge_image_pressure(p))
+            return 0.5 * (image.to_rows(mismatch, m) - image.to_images(mismatch, m))
 
-        image_diag = 0.5 * jnp.sum(w_side, axis=1) + 0.5 * image.to_fluid(
-            image.to_walls(w_side), power=2)
+        image_diag = 0.5 * (image.to_rows(w_edge, m) + image.to_images(w_edge, m, power=2))
 
     def laplacian(p):
-        lap = jnp.sum(w_moving * (p[:, None] - pairs.gather(p)), axis=1)
+        # row-sum form sum_b w_ab P_a - sum_b w_ab P_b: one gather-reduce per iteration
+        lap = row_weight * p - jnp.sum(w_moving * pairs.gather(p), axis=1)
         return lap if image_term is None else lap + image_term(p)
 
     def matvec(q):
         return keep * laplacian(keep * q) + dirichlet * q
 
-    diag = keep**2 * (jnp.sum(w_moving, axis=1) + image_diag) + dirichlet
+    diag = keep**2 * (row_weight + image_diag) + dirichlet
     return matvec, diag, w_wall
 
 

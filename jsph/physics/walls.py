@@ -113,53 +113,62 @@ IMAGE_SUPPORT = 0.95  #: support radius of the image interpolant / dx
 
 @dataclass(frozen=True)
 class ImageCoupling:
-    """Side-wall images in the PPE (:func:`jsph.physics.ppe.solve`); build with
+    """Side-wall images in the PPE (:func:`jsph.physics.ppe.operator`); build with
     :func:`image_coupling`.
+
+    The (fluid, side-wall) pairs are held as one compact list of E edges for the whole
+    step (``Static.side_capacity``), each with the image's fluid and Shepard weights, so
+    every CG iteration touches only the slots of pairs that can exist: a few hundred of the
+    [M, K] pair slots are side pairs, and the per-row layout [M, Cs] that came before it
+    was mostly empty and cost 60 % of each CG iteration on CPU (docs/performance.md).
 
     Attributes:
       pair: [M, K] bool, the (fluid, side-wall) pairs;
       image_idx: [Nw, Ki] fluid indices near each image (pad ``>= M``);
       weights: [Nw, Ki] normalised Shepard weights (:func:`image_weights`);
-      side_slot: [M, Cs] the slots k of row a's side pairs (pad K): the compact pair list;
-      side_wall: [M, Cs] the wall particle of each compact pair (pad: any, weight 0).
-
-    The maps applied in every CG iteration work on the compact list: the [M, K] pair
-    arrays are mostly not side pairs (391 of 41 000 at the dam-break start), and a
-    scatter-add over all of them there cost 2.3x the step on CPU.
+      row, slot, wall: [E] the edges' fluid particle a, its slot k in the pair arrays and
+        the wall particle w (pads: row and slot 0, ``valid`` false);
+      valid: [E] bool, a real edge;
+      fluid: [E, Ki] the fluid near the edge wall's image (pad: ``M - 1`` with weight 0);
+      fluid_weight: [E, Ki] their weights ``s_wf`` (0 on pads and on pad edges).
     """
     pair: jax.Array
     image_idx: jax.Array
     weights: jax.Array
-    side_slot: jax.Array
-    side_wall: jax.Array
+    row: jax.Array
+    slot: jax.Array
+    wall: jax.Array
+    valid: jax.Array
+    fluid: jax.Array
+    fluid_weight: jax.Array
 
     def wall_pressure(self, pressure):
         """``P_w = sum_f s_wf P_f`` [Nw] Pa."""
         m = pressure.shape[0]
         return jnp.sum(self.weights * pressure[jnp.minimum(self.image_idx, m - 1)], axis=1)
 
+    def edge_image_pressure(self, pressure):
+        """``P_w`` of each edge's wall [E] Pa (the gather form of :meth:`wall_pressure`)."""
+        return jnp.sum(self.fluid_weight * pressure[self.fluid], axis=1)
+
     def compact(self, values):
-        """Pair values [M, K] on the compact side-pair list, [M, Cs] (pad 0)."""
-        k = values.shape[1]
-        picked = jnp.take_along_axis(values, jnp.minimum(self.side_slot, k - 1), axis=1)
-        return jnp.where(self.side_slot < k, picked, 0.0)
+        """Pair values [M, K] on the edges, [E] (0 on pad edges)."""
+        return jnp.where(self.valid, values[self.row, self.slot], 0.0)
 
-    def to_walls(self, values):
-        """Sum of compact pair values [M, Cs] (pad 0) over each wall particle's pairs, [Nw]."""
-        n_wall = self.weights.shape[0]
-        return jnp.zeros((n_wall,), values.dtype).at[self.side_wall].add(values)
+    def to_rows(self, values, m: int):
+        """``sum_(e: a_e = a) v_e`` [M] of edge values ``v`` [E]."""
+        return jnp.zeros((m,), values.dtype).at[self.row].add(values)
 
-    def to_fluid(self, values, power: int = 1):
-        """``sum_w s_wf^power u_w`` [M] of wall values ``u`` [Nw]; ``power = 1`` is the
-        transpose of :meth:`wall_pressure`."""
-        m = self.pair.shape[0]
-        return jnp.zeros((m,), values.dtype).at[self.image_idx].add(
-            self.weights**power * values[:, None], mode="drop")
+    def to_images(self, values, m: int, power: int = 1):
+        """``sum_e sum_f s_(w_e f)^power v_e`` onto the image fluid f, [M], of edge values
+        ``v`` [E]; ``power = 1`` is the transpose of :meth:`edge_image_pressure`."""
+        return jnp.zeros((m,), values.dtype).at[self.fluid].add(
+            self.fluid_weight**power * values[:, None])
 
 
 jax.tree_util.register_dataclass(
-    ImageCoupling, data_fields=["pair", "image_idx", "weights", "side_slot", "side_wall"],
-    meta_fields=[])
+    ImageCoupling, data_fields=["pair", "image_idx", "weights", "row", "slot", "wall", "valid",
+                                "fluid", "fluid_weight"], meta_fields=[])
 
 
 def image_coupling(pair, wall_index, image_idx, weights, *, side_capacity: int):
@@ -168,19 +177,23 @@ def image_coupling(pair, wall_index, image_idx, weights, *, side_capacity: int):
     Args:
       pair [M, K] bool: the (fluid, side-wall) pairs; wall_index [M, K]: the wall particle
         of each pair; image_idx [Nw, Ki], weights [Nw, Ki]: see :class:`ImageCoupling`;
-      side_capacity: side pairs listed per fluid particle (Cs).
-    The flag is set when a fluid particle has more than Cs side pairs (reported as a
-    neighbour-list overflow: nothing is dropped silently).
+      side_capacity: side pairs listed in all (E, ``Static.side_capacity``).
+    The flag is set when there are more than E side pairs (reported as a neighbour-list
+    overflow, which re-allocates: nothing is dropped silently).
     """
-    k = pair.shape[1]
-    slots = jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[None, :], pair.shape)
-    side_slot, count = neighbors.compact_rows(pair, slots, side_capacity, pad=k)
-    overflow = jnp.max(count, initial=0) > side_capacity
-    side_wall = jnp.where(
-        side_slot < k, jnp.take_along_axis(wall_index, jnp.minimum(side_slot, k - 1), axis=1), 0)
-    coupling = ImageCoupling(pair=pair, image_idx=image_idx, weights=weights,
-                             side_slot=side_slot, side_wall=side_wall)
-    return coupling, overflow
+    m, k = pair.shape
+    flat = pair.reshape(-1)
+    (edge,) = jnp.nonzero(flat, size=side_capacity, fill_value=m * k)
+    valid = edge < m * k
+    edge = jnp.where(valid, edge, 0)
+    row, slot = edge // k, edge % k
+    wall = wall_index.reshape(-1)[edge]
+    fluid = image_idx[wall]
+    fluid_weight = jnp.where(valid[:, None] & (fluid < m), weights[wall], 0.0)
+    coupling = ImageCoupling(pair=pair, image_idx=image_idx, weights=weights, row=row,
+                             slot=slot, wall=wall, valid=valid,
+                             fluid=jnp.minimum(fluid, m - 1), fluid_weight=fluid_weight)
+    return coupling, jnp.sum(flat) > side_capacity
 
 
 def image_weights(image, side, fluid_position, image_idx, dx):
@@ -196,6 +209,22 @@ def image_weights(image, side, fluid_position, image_idx, dx):
     found = side & (total > 0)
     weight = weight / jnp.where(total > 0, total, 1.0)[:, None]
     return jnp.where(found[:, None], weight, 0.0), found
+
+
+def support_only(image_idx, weights, capacity: int, pad: int):
+    """The image lists cut to the fluid inside the interpolant's support (weight > 0),
+    ``capacity`` slots per image (``Static.image_capacity``; the search radius
+    ``IMAGE_CUTOFF dx`` lists about twice as many): ``(image_idx, weights, overflow)``,
+    pads ``pad`` (M) with weight 0; overflow [] bool when an image has more."""
+    inside = weights > 0
+    k = weights.shape[1]
+    slots = jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[None, :], weights.shape)
+    slot, count = neighbors.compact_rows(inside, slots, capacity, pad=k)
+    used = slot < k
+    safe = jnp.minimum(slot, k - 1)
+    idx = jnp.where(used, jnp.take_along_axis(image_idx, safe, axis=1), pad)
+    return (idx, jnp.where(used, jnp.take_along_axis(weights, safe, axis=1), 0.0),
+            jnp.max(count, initial=0) > capacity)
 
 
 def image_values(weights, found, fields, image_idx):
@@ -308,15 +337,16 @@ class MirrorWalls:
             jax.lax.stop_gradient(jnp.concatenate([images, r_n])), n_rows=images.shape[0],
             cutoff=IMAGE_CUTOFF * dx,
             grid=neighbors.make_grid(st.domain_lo, st.domain_hi, IMAGE_CUTOFF * dx),
-            capacity=max(8, st.capacity // 5), cell_capacity=max(8, st.cell_capacity // 2))
+            capacity=2 * st.image_capacity, cell_capacity=max(8, st.cell_capacity // 2),
+            targets_from=images.shape[0])
         image_idx = image_nbrs.idx - images.shape[0]  # pad and images -> < 0 or >= m
         image_idx = jnp.where(image_idx < 0, m, image_idx)
         wall_index = jnp.clip(idx - m, 0, images.shape[0] - 1)
         side_pair = pairs.wall & ~horizontal_pair
         weights, found = image_weights(images, side, r_star, image_idx, dx)
-        # side-wall pairs per fluid particle: 8 on the lattice at h = 1.3 dx
+        image_idx, weights, support_overflow = support_only(image_idx, weights, st.image_capacity, m)
         coupling, side_overflow = image_coupling(side_pair, wall_index, image_idx, weights,
-                                                 side_capacity=max(16, st.capacity // 3))
+                                                 side_capacity=st.side_capacity)
         # the wall's volume and density are those of the fluid at the image (known: they do
         # not depend on P); its pressure is the image of the unknown pressure
         state = image_values(weights, found, jnp.stack([sigma, density], axis=-1), image_idx)
@@ -325,7 +355,8 @@ class MirrorWalls:
         wall_density = jnp.where(known, state[wall_index, 1], density[:, None])
         return WallTerms(jump=jump, image=coupling, wall_volume=1.0 / wall_sigma,
                          wall_density=wall_density, wall_sigma=wall_sigma, side_pair=side_pair,
-                         wall_index=wall_index, overflow=image_nbrs.overflow | side_overflow)
+                         wall_index=wall_index,
+                         overflow=image_nbrs.overflow | support_overflow | side_overflow)
 
     def gradient_jump(self, terms: WallTerms, pressure):
         """``P_w - P_a`` [M, K] Pa with the side walls' image pressure of the solved P."""
