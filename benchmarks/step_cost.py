@@ -1,6 +1,6 @@
 """Cost per step of solver variants, measured in one process (ratios are what to compare).
 
-Usage: python benchmarks/step_cost.py [N_STEPS] [REPEATS] [VARIANT ...] [--readme README.md]
+Usage: python benchmarks/step_cost.py [N_STEPS] [REPEATS] [VARIANT ...] [--doc docs/performance.md]
                                       [--json docs/step_cost.json] [--render]
 
 Each variant is a comma-separated list of ``--set`` overrides of ``configs/dam_break.toml``
@@ -12,7 +12,7 @@ divergence-free source (``solver.source="divergence_free"``). Every variant runs
 run time is the median of ``REPEATS`` (default 3) further calls. Prints ms per step, CG
 iterations per step and the ratio to the first variant, writes them with the machine
 (``platform``, CPU count, load average, JAX backend) to ``docs/step_cost.json`` and
-replaces the table between ``<!-- speed:start -->`` and ``<!-- speed:end -->`` in the README
+replaces the table between ``<!-- speed:start -->`` and ``<!-- speed:end -->`` in docs/performance.md
 (``--render`` rewrites the block from the JSON without running).
 """
 import argparse
@@ -93,13 +93,13 @@ def main():
     ap.add_argument("n_steps", nargs="?", type=int, default=300)
     ap.add_argument("repeats", nargs="?", type=int, default=3)
     ap.add_argument("variants", nargs="*", default=None)
-    ap.add_argument("--readme", default=str(ROOT / "README.md"))
+    ap.add_argument("--doc", default=str(ROOT / "docs" / "performance.md"))
     ap.add_argument("--json", default=str(ROOT / "docs" / "step_cost.json"))
     ap.add_argument("--render", action="store_true",
-                    help="rewrite the README block from the JSON; run nothing")
+                    help="rewrite the docs block from the JSON; run nothing")
     args = ap.parse_args()
     if args.render:
-        write_marker_block(Path(args.readme), "speed", table(json.loads(Path(args.json).read_text())))
+        write_marker_block(Path(args.doc), "speed", table(json.loads(Path(args.json).read_text())))
         return
     variants = args.variants or VARIANTS
     result = dict(n_steps=args.n_steps, repeats=args.repeats, machine=machine(), variants=[])
@@ -113,7 +113,7 @@ def main():
         print(f"{v or '(default)':60s} {r['first_call_s']:12.1f} {per_step:8.2f} "
               f"{r['cg_per_step']:8.1f} {per_step / base:6.2f}", flush=True)
     Path(args.json).write_text(json.dumps(result, indent=2))
-    write_marker_block(Path(args.readme), "speed", table(result))
+    write_marker_block(Path(args.doc), "speed", table(result))
 
 
 if __name__ == "__main__":

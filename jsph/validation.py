@@ -117,6 +117,60 @@ def fit_time_shift(t, x_front, a, *, dataset="martin_moyce_table2", gravity=9.81
     return float(shifts[k]), float(errors[k])
 
 
+# The experiment's own time origin (jsph/data/README.md, "The experiment's time origin"):
+# Martin & Moyce normalised every record to the same time at Z = 1.44, which sits at T = 1.19
+# in Table 2 (n^2 = 2). Aligning there uses no parameter fitted to the data.
+ORIGIN_Z = 1.44
+ORIGIN_T = 1.19
+SPEED_Z_RANGE = (1.5, 3.5)  # front speed dZ/dT: a straight fit over this range of Z
+
+
+def crossing_time(T, Z, z):
+    """First time (T units) the front ``Z(T)`` reaches ``z`` (linear interpolation), NaN if
+    it never does."""
+    T, Z = np.asarray(T, float), np.asarray(Z, float)
+    above = np.nonzero(Z >= z)[0]
+    if above.size == 0:
+        return float("nan")
+    k = int(above[0])
+    if k == 0:
+        return float(T[0])
+    return float(T[k - 1] + (z - Z[k - 1]) * (T[k] - T[k - 1]) / (Z[k] - Z[k - 1]))
+
+
+def aligned_front_error(t, x_front, a, *, dataset="martin_moyce_table2", gravity=9.81,
+                        t_range=FRONT_T_RANGE):
+    """:func:`front_error` after moving the simulated front in time so that it crosses
+    ``Z = 1.44`` at ``T = 1.19``, where the experiment's times were normalised (no fitted
+    parameter). Returns dict(mean, max, points, shift) with ``shift`` the T added."""
+    ds = DATASETS[dataset]
+    T_sim, Z_sim = dimensionless_front(t, x_front, a, gravity, ds.n2)
+    shift = ORIGIN_T - crossing_time(T_sim, Z_sim, ORIGIN_Z)
+    if not np.isfinite(shift):
+        return dict(mean=float("nan"), max=float("nan"), points=0, shift=float("nan"))
+    return dict(front_error(t, x_front, a, dataset=dataset, gravity=gravity, t_range=t_range,
+                            time_shift=shift), shift=float(shift))
+
+
+def front_speed(T, Z, z_range=SPEED_Z_RANGE):
+    """Front speed dZ/dT: the slope of a straight least-squares fit of Z against T over the
+    samples with Z in ``z_range`` (independent of any time shift); NaN with < 2 samples."""
+    T, Z = np.asarray(T, float), np.asarray(Z, float)
+    sel = (Z >= z_range[0]) & (Z <= z_range[1])
+    if np.sum(sel) < 2:
+        return float("nan")
+    return float(np.polyfit(T[sel], Z[sel], 1)[0])
+
+
+def front_speed_error(t, x_front, a, *, dataset="martin_moyce_table2", gravity=9.81):
+    """Simulated front speed against the experiment's (:func:`front_speed` of both):
+    dict(simulated, experiment, error) with ``error = simulated / experiment - 1``."""
+    ds = DATASETS[dataset]
+    speed = front_speed(*dimensionless_front(t, x_front, a, gravity, ds.n2))
+    reference = front_speed(*load(dataset))
+    return dict(simulated=speed, experiment=reference, error=speed / reference - 1.0)
+
+
 def front_difference(t1, x1, t2, x2, a, *, gravity=9.81, n2=2.0, T_max=3.0):
     """Max relative difference ``|Z_1 - Z_2| / Z_2`` of two simulated fronts over T in
     [0, T_max] (interpolated on run 2's times)."""
