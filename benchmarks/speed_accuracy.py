@@ -105,16 +105,17 @@ def run_point(name: str, repeats: int, t_end: float) -> dict:
 
 
 def scaling(sizes, repeats: int = 20) -> list[dict]:
-    """Cost of one PPE matvec per particle for tanks at rest of about ``sizes`` particles
-    (the tank at rest of configs/hydrostatic.toml widened and deepened at dx = 0.008)."""
+    """Cost of one PPE matvec per particle for tanks at rest of about ``sizes`` water
+    particles (the tank at rest of configs/hydrostatic.toml, square, at its own dx)."""
     import jax
 
     from jsph import config, neighbors, schemes, scenes
     from jsph import step as stepmod
     from jsph.physics import ppe
     out = []
+    dx = config.load(ROOT / "configs" / "hydrostatic.toml").scene.dx
     for n_target in sizes:
-        side = math.sqrt(n_target) * 0.008
+        side = math.sqrt(n_target) * dx
         cfg = config.load(ROOT / "configs" / "hydrostatic.toml",
                           [f"scene.tank_width={side:.4f}", f"scene.column_width={side:.4f}",
                            f"scene.column_height={side:.4f}", f"scene.wall_height={side + 0.05:.4f}"])
@@ -231,11 +232,12 @@ def table(result, short: bool = False) -> str:
             f"{100 * p['front_speed_error']:+.1f} % |")
     m = result["machine"]
     d = rows.get("default")
+    repeats = sorted({p["repeats"] for p in result["points"]})
+    runs = ("a single run" if repeats == [1] else
+            "the median of " + "-".join(str(r) for r in (repeats[0], repeats[-1])) + " runs")
     text = "\n".join(lines) + (
         f"\n\nThe dam break of `configs/dam_break.toml` to t = {result['t_end']:g} s, one factor "
-        "changed at a time; stepping time is the median of "
-        f"{min(p['repeats'] for p in result['points'])}-{max(p['repeats'] for p in result['points'])} "
-        "runs in one process per point (compilation apart), front errors against Martin & Moyce "
+        f"changed at a time; stepping time is {runs} in one process per point (compilation apart), front errors against Martin & Moyce "
         f"Table 2 aligned at the experiment's time origin. JAX {m['jax']} on {m['backend']} "
         f"({m['cpu_count']} CPUs), commit {m['commit']}. Written by `benchmarks/speed_accuracy.py` "
         "(`docs/speed_accuracy.json`, chart `docs/speed_accuracy.png`).")

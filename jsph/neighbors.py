@@ -137,12 +137,20 @@ def estimate_capacity(position, *, n_rows: int, cutoff: float, margin: float = 1
                       multiple: int = 8) -> int:
     """Host-side capacity estimate: max brute-force count times ``margin``, rounded up."""
     pos = np.asarray(position, dtype=np.float64)
-    counts = []
-    for start in range(0, n_rows, 512):
-        d = pos[start:min(n_rows, start + 512), None, :] - pos[None, :, :]
-        counts.append(((d**2).sum(-1) < cutoff**2).sum(1) - 1)
-    k = int(np.max(np.concatenate(counts))) if counts else 0
+    counts = pair_counts(pos[:n_rows], pos, cutoff) - 1  # less the particle itself
+    k = int(np.max(counts)) if counts.size else 0
     return int(math.ceil(k * margin / multiple) * multiple)
+
+
+def pair_counts(rows, targets, cutoff: float):
+    """Host-side count of ``targets`` [T, 2] within ``cutoff`` of each of ``rows`` [R, 2]
+    (numpy, in blocks of 512 rows), [R] int."""
+    rows, targets = np.asarray(rows, np.float64), np.asarray(targets, np.float64)
+    counts = [np.zeros(0, int)]
+    for start in range(0, len(rows), 512):
+        d = rows[start:start + 512, None, :] - targets[None, :, :]
+        counts.append(((d**2).sum(-1) < cutoff**2).sum(1))
+    return np.concatenate(counts)
 
 
 def brute_force(position, *, n_rows: int, cutoff: float):

@@ -354,7 +354,7 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
 
     chunk = compile_chunk(static)
     bar = _progress_bar(scene.name, t_end - t0) if progress else None
-    wall_start = _time.perf_counter()
+    wall_start = _stepping_clock(traj)
     try:
         for target in targets:
             while float(p.time) < target - eps:
@@ -373,9 +373,7 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
                                      raise_on_fault)
                     traj.reallocations.append((float(p.time), *allocation(static)))
                     traj.static = static
-                    recompile_start = _time.perf_counter()
                     chunk = compile_chunk(static)
-                    wall_start += _time.perf_counter() - recompile_start  # not stepping time
                     continue  # redo the chunk from its start state with the larger list
                 count = int(count)
                 if count == 0 and not fault:
@@ -415,8 +413,14 @@ def _collect(series_chunks):
     return {k: np.concatenate([c[k] for c in series_chunks]) for k in keys}
 
 
+def _stepping_clock(traj) -> float:
+    """Wall clock less the compile time so far, s: a re-allocation's recompile inside the run
+    is not stepping time."""
+    return _time.perf_counter() - traj.compile_time_s
+
+
 def _finish(traj, p, series_chunks, wall_start, bar, *, completed):
-    traj.wall_time_s += _time.perf_counter() - wall_start
+    traj.wall_time_s += _stepping_clock(traj) - wall_start
     traj.series = _collect(series_chunks)
     traj.final = p
     traj.completed = completed

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import kernels, validation
 from .config import Config, ConfigError
-from .neighbors import estimate_capacity
+from .neighbors import estimate_capacity, pair_counts
 from .state import FLUID, SEDIMENT, WALL, Params, Particles, Static
 
 
@@ -92,10 +92,7 @@ def side_capacity(fluid, walls, tank, support, multiple: int = 8) -> int:
     step has more (an overflow, never a drop). Every CG iteration pays for every slot."""
     x, y = walls[:, 0], walls[:, 1]
     side = walls[(y > tank[2]) & (y < tank[3]) & ((x < tank[0]) | (x > tank[1]))]
-    count = 0
-    for start in range(0, len(fluid), 512):
-        d = fluid[start:start + 512, None, :] - side[None, :, :]
-        count += int(((d**2).sum(-1) < support**2).sum())
+    count = int(np.sum(pair_counts(fluid, side, support)))
     return int(math.ceil((2.5 * count + 128) / multiple) * multiple)
 
 
