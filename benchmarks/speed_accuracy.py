@@ -18,8 +18,8 @@ point runs in its own process (so its peak resident memory is its own): the scen
 * ``front_speed_error``: ``dZ/dT`` over Z in [1.5, 3.5] against Table 2's, relative;
 * ``front_error_raw``, ``height_error`` (Table 6 mean |dH|), ``status`` (completed or the fault).
 
-Results go to ``docs/speed_accuracy.json`` (``points``, ``peers`` -- empty until the peer
-benchmark of ``benchmarks/peers/`` runs -- and ``machine``), the chart to
+Results go to ``docs/speed_accuracy.json`` (``points``, ``peers`` -- written by
+``benchmarks/peers/run_peers.py``, PySPH 1.0b2 on the same scene -- and ``machine``), the chart to
 ``docs/speed_accuracy.png`` (stepping time per simulated second, log, against the aligned
 front error, the Pareto front marked), the Pareto points and the default to the README block
 ``speed-accuracy`` and every point to the block ``speed-accuracy-points`` of docs/performance.md. ``--scaling`` adds the cost per particle per CG iteration (the PPE
@@ -183,9 +183,14 @@ def chart(result, path: Path):
     front = sorted((p for p in points if p["name"] in best), key=lambda p: p["wall_per_sim_s"])
     ax.plot([100 * p["front_error_aligned"] for p in front], [p["wall_per_sim_s"] for p in front],
             color="C3", lw=1, label="Pareto front")
-    for peer in result.get("peers", []):
-        ax.scatter(100 * peer["front_error_aligned"], peer["wall_per_sim_s"], marker="s",
-                   color="k", label=peer["name"])
+    for i, peer in enumerate(result.get("peers", [])):  # a failed peer: open marker
+        x, y = 100 * peer["front_error_aligned"], peer["wall_per_sim_s"]
+        done = peer["status"] == "completed"
+        ax.scatter(x, y, marker="sDv^"[i % 4], facecolors=f"C{4 + i}" if done else "none",
+                   edgecolors=f"C{4 + i}", zorder=3,
+                   label=peer["name"] + ("" if done else f" ({peer['status']})"))
+        ax.annotate(peer["name"].removeprefix("PySPH 1.0b2 "), (x, y), fontsize=7,
+                    xytext=(3, -9), textcoords="offset points")
     ax.set_yscale("log")
     ax.set_xlabel("front error vs Martin & Moyce, aligned at Z = 1.44 (mean, %)")
     ax.set_ylabel("stepping wall time per simulated second (s)")
@@ -230,6 +235,14 @@ def table(result, short: bool = False) -> str:
             f"| {p['name']}{mark} | {p['wall_per_sim_s']:.1f} | {p['compile_s']:.1f} | {p['steps']} | "
             f"{p['cg_mean']:.1f} | {p['peak_memory_mb']:.0f} | {100 * p['front_error_aligned']:.1f} % | "
             f"{100 * p['front_speed_error']:+.1f} % |")
+    for p in result.get("peers", []):  # the established code, measured on the same machine
+        cg = "" if p.get("cg_mean") is None else f"{p['cg_mean']:.1f}"
+        speed = p.get("front_speed_error")
+        state = "" if p["status"] == "completed" else f" ({p['status']})"
+        lines.append(
+            f"| {p['name']}{state} | {p['wall_per_sim_s']:.1f} | {p['compile_s']:.1f} | {p['steps']} | "
+            f"{cg} | {p['peak_memory_mb']:.0f} | {100 * p['front_error_aligned']:.1f} % | "
+            + ("" if speed is None or not math.isfinite(speed) else f"{100 * speed:+.1f} %") + " |")
     m = result["machine"]
     d = rows.get("default")
     repeats = sorted({p["repeats"] for p in result["points"]})
@@ -241,6 +254,10 @@ def table(result, short: bool = False) -> str:
         f"Table 2 aligned at the experiment's time origin. JAX {m['jax']} on {m['backend']} "
         f"({m['cpu_count']} CPUs), commit {m['commit']}. Written by `benchmarks/speed_accuracy.py` "
         "(`docs/speed_accuracy.json`, chart `docs/speed_accuracy.png`).")
+    if result.get("peers"):
+        text += (" PySPH rows (`benchmarks/peers/run_peers.py`, serial, float64, its own example "
+                 "settings): their pressure iterations in the CG column, each with its own "
+                 "tolerance measure; compile is PySPH's cold Cython build.")
     if d is not None:
         text += (f" Default: {d['n_moving']} water particles, {d['steps']} steps, "
                  f"{1e3 * d['wall_per_sim_s'] / d['steps'] * d['t_reached']:.1f} ms per step.")

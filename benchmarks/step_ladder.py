@@ -1,0 +1,99 @@
+"""Cost of a dam-break step against particle count: the resolution ladder, on any device.
+
+Usage: python benchmarks/step_ladder.py [--dx 0.008 0.004 ...] [--steps 20] [--repeats 2]
+                                        [--budget-s 480] [--json docs/step_ladder.json]
+
+For each dx, ``configs/dam_break.toml`` at that spacing (648 water particles at 0.008 m,
+about 1.04 million at 0.0002 m) runs ``--steps`` steps from rest under
+``jax.jit(rollout.unroll)`` (the neighbour list sized from the start lattice with room for
+the first steps; a fault is reported, not hidden). Per rung: compile + first call, the
+median of ``--repeats`` further calls as ms per step, CG iterations per step, ns per
+particle per step and per particle per CG iteration, and the peak memory (the device's
+``peak_bytes_in_use`` where it reports one, else the process's resident set). The ladder
+stops before a rung whose projected cost (the last rung's, scaled by N^1.5 for the
+growing CG count) would overrun ``--budget-s``. ``benchmarks/gpu.sh`` runs it on a GPU.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LADDER = (0.016, 0.008, 0.004, 0.002, 0.001, 0.0005, 0.00035, 0.00025, 0.0002)
+
+
+def peak_memory_mb(device) -> float:
+    stats = device.memory_stats() if hasattr(device, "memory_stats") else None
+    if stats and "peak_bytes_in_use" in stats:
+        return stats["peak_bytes_in_use"] / 2 ** 20
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def rung(dx: float, steps: int, repeats: int) -> dict:
+    import jax
+    import numpy as np
+
+    from jsph import config, rollout, scenes
+    scene = scenes.build(config.load(ROOT / "configs" / "dam_break.toml", [f"scene.dx={dx!r}"]))
+    st = scene.static
+    st = st.replace(capacity=max(st.capacity, 56))  # unroll cannot grow it: room up front
+    run = jax.jit(lambda p, q: rollout.unroll(st, p, q, steps, checkpoint=False))
+    start = time.perf_counter()
+    final, records, faults = jax.block_until_ready(run(scene.particles, scene.params))
+    first = time.perf_counter() - start
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(run(scene.particles, scene.params))
+        times.append(time.perf_counter() - start)
+    word = int(np.bitwise_or.reduce(np.asarray(faults)))
+    per_step = statistics.median(times) / steps
+    cg = float(np.mean(np.asarray(records["cg_iterations"])))
+    m = st.n_moving
+    return dict(dx=dx, n_particles=st.n, n_moving=m, steps=steps, capacity=st.capacity,
+                first_call_s=first, ms_per_step=1e3 * per_step, cg_per_step=cg,
+                ns_per_particle_step=1e9 * per_step / m,
+                ns_per_particle_cg_iteration=1e9 * per_step / m / max(cg, 1.0),
+                peak_memory_mb=peak_memory_mb(jax.devices()[0]), fault=word,
+                fault_message=rollout.describe_fault(word) if word else None)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--dx", type=float, nargs="*", default=list(LADDER))
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--budget-s", type=float, default=480.0)
+    ap.add_argument("--json", default=str(ROOT / "docs" / "step_ladder.json"))
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(ROOT))
+    import jax
+    began, rows = time.perf_counter(), []
+    for dx in sorted(args.dx, reverse=True):
+        if rows:
+            last = rows[-1]
+            scale = (last["dx"] / dx) ** 3  # N ~ dx^-2, CG iterations ~ dx^-1
+            cost = last["first_call_s"] + (args.repeats * last["ms_per_step"] * args.steps / 1e3
+                                           ) * scale
+            if time.perf_counter() - began + cost > args.budget_s:
+                print(f"stop before dx = {dx}: projected {cost:.0f} s would pass the budget",
+                      flush=True)
+                break
+        rows.append(rung(dx, args.steps, args.repeats))
+        r = rows[-1]
+        print(f"dx = {dx}: N = {r['n_moving']}, {r['ms_per_step']:.2f} ms/step, CG "
+              f"{r['cg_per_step']:.1f}, {r['ns_per_particle_cg_iteration']:.1f} ns per particle "
+              f"per CG iteration, peak {r['peak_memory_mb']:.0f} MB"
+              + (f", FAULT {r['fault_message']}" if r["fault"] else ""), flush=True)
+        Path(args.json).write_text(json.dumps(dict(
+            device=str(jax.devices()[0].device_kind), backend=jax.default_backend(),
+            jax=jax.__version__, steps=args.steps, rungs=rows), indent=2))
+
+
+if __name__ == "__main__":
+    main()
