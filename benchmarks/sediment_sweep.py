@@ -4,7 +4,8 @@ Usage:  python benchmarks/sediment_sweep.py [C ...] [--t-end 2.0] [--out docs] [
         python benchmarks/sediment_sweep.py --render    (the table from OUT/sediment_sweep.json)
 
 Runs configs/dam_break_sediment.toml (bottom quarter of the column is sediment) for each c
-(default 1 1.5 2 2.65 4 8) to ``t_end`` and reports per c: how far it ran and why it stopped,
+(default 1 1.5 2 2.65 4 8) to ``t_end``, all values as one batch (``jsph.sweep``, one CPU
+device per core), and reports per c: how far it ran and why it stopped,
 the sediment front at 0.2/0.4/0.8 s, its lag behind the c = 1 sediment front (the same
 particles as plain water), the water front, spray, CG iterations and energy. Writes
 ``OUT/sediment_sweep.json``, ``OUT/sediment_front.png`` and ``OUT/sediment_lag.png`` and
@@ -16,33 +17,41 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 
-from jsph import config, plotting, rollout, scenes
+from jsph import batch, config, plotting
 from jsph.io import write_marker_block
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORT_TIMES = (0.2, 0.4, 0.8)
 
 
-def run(c: float, t_end: float) -> dict:
+def run(values, t_end: float) -> list[dict]:
+    """Every c of ``values`` as one batch (:func:`jsph.sweep`, each member as its own
+    ``jsph run --set physics.c=...`` would be), one result dict per member."""
     cfg = config.load(ROOT / "configs" / "dam_break_sediment.toml",
-                      [f"physics.c={c!r}", f"time.t_end={t_end!r}", "time.frame_interval=0.01"])
-    scene = scenes.build(cfg)
-    _, traj = rollout.simulate(scene, progress=False, raise_on_fault=False)
-    s = traj.series
-    energy = s["kinetic_energy"] + s["potential_energy"]
-    return dict(c=c, dx=cfg.scene.dx, dtype=cfg.solver.dtype, t_reached=float(traj.final.time),
-                stable=traj.fault == 0 and traj.completed,
-                fault=traj.fault_message or None, steps=traj.steps, wall_time_s=traj.wall_time_s,
-                cg_mean=float(np.mean(s["cg_iterations"])), cg_max=int(np.max(s["cg_iterations"])),
-                spray_max=float(np.max(s["spray_fraction"])),
-                min_pressure=float(np.min(s["min_pressure"])), max_pressure=float(np.max(s["max_pressure"])),
-                energy_max_relative=float(np.max(energy) / energy[0]),
-                t=s["time"], sediment_front=s["sediment_front"], water_front=s["front"],
-                centroid_y=s["sediment_centroid_y"])
+                      [f"time.t_end={t_end!r}", "time.frame_interval=0.01"])
+    scene, params, particles, labels = batch.members(cfg, {"c": list(values)})
+    result = batch.sweep(scene, params, particles=particles, labels=labels, progress=True)
+    out = []
+    for label, traj in zip(labels, result.members):
+        s = traj.series
+        energy = s["kinetic_energy"] + s["potential_energy"]
+        out.append(dict(
+            c=label["c"], dx=cfg.scene.dx, dtype=cfg.solver.dtype,
+            t_reached=float(traj.final.time), stable=traj.fault == 0 and traj.completed,
+            fault=traj.fault_message or None, steps=traj.steps, wall_time_s=traj.wall_time_s,
+            cg_mean=float(np.mean(s["cg_iterations"])), cg_max=int(np.max(s["cg_iterations"])),
+            spray_max=float(np.max(s["spray_fraction"])),
+            min_pressure=float(np.min(s["min_pressure"])),
+            max_pressure=float(np.max(s["max_pressure"])),
+            energy_max_relative=float(np.max(energy) / energy[0]),
+            t=s["time"], sediment_front=s["sediment_front"], water_front=s["front"],
+            centroid_y=s["sediment_centroid_y"]))
+    return out
 
 
 def at(r, key, t):
@@ -74,6 +83,9 @@ def main():
                     help="rewrite the table from OUT/sediment_sweep.json; run nothing")
     args = ap.parse_args()
     out = Path(args.out)
+    if not args.render:  # one CPU device per core, before JAX starts
+        import jax
+        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
     if args.render:
         saved = json.loads((out / "sediment_sweep.json").read_text())
         if not isinstance(saved, dict) or "runs" not in saved:
@@ -85,7 +97,7 @@ def main():
         return
     if 1.0 not in args.c:
         raise SystemExit("the sweep needs c = 1 (the reference the lag is measured against)")
-    runs = [run(c, args.t_end) for c in sorted(args.c)]
+    runs = run(sorted(args.c), args.t_end)
     ref = runs[0]
     # lag of the sediment front behind the c = 1 run, on the c = 1 time grid
     for r in runs:

@@ -6,7 +6,10 @@ Public API (everything else is internal)::
     scene = jsph.build_scene(jsph.load_config("configs/dam_break.toml"))
     final, traj = jsph.simulate(scene, t_end=1.0)
     final, records, faults = jsph.unroll(scene.static, scene.particles, scene.params, 200)
+    scene, params, particles, labels = jsph.sweep_members(config, {"c": [1.0, 2.65, 4.0]})
+    result = jsph.sweep(scene, params, particles=particles, labels=labels, t_end=0.5)
 """
+from .batch import SweepResult, members as sweep_members, sweep
 from .config import Config, ConfigError, load as load_config, loads as loads_config
 from .neighbors import NeighborList
 from .rollout import SimulationError, Trajectory, make_advance, simulate, unroll
@@ -17,6 +20,7 @@ from .step import StepInfo, make_step
 __all__ = [
     "Config", "ConfigError", "load_config", "loads_config", "NeighborList", "SimulationError",
     "Trajectory", "make_advance", "simulate", "unroll", "Scene", "build_scene", "FLUID",
-    "SEDIMENT", "WALL", "Params", "Particles", "Static", "StepInfo", "make_step",
+    "SEDIMENT", "WALL", "Params", "Particles", "Static", "StepInfo", "make_step", "sweep",
+    "sweep_members", "SweepResult",
 ]
 __version__ = "0.1.0"

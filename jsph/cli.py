@@ -1,6 +1,8 @@
 """Command line: ``jsph run CONFIG [--out DIR] [--set KEY=VALUE ...] [--force]`` and
 ``jsph run --resume DIR [--set time.t_end=T ...]`` and ``jsph validate CONFIG|RUN_DIR
-[--out DIR]`` (exit 1 when a validation target is missed).
+[--out DIR]`` (exit 1 when a validation target is missed) and ``jsph sweep CONFIG --param
+NAME=V1,V2,... [--param ...] [--set KEY=VALUE ...] [--out DIR] [--devices N]`` (the grid
+product of the values as one batch; exit 1 when a member faulted).
 
 Errors in the input are one line on stderr, ``jsph: error: ...``, naming the field, the
 value and what is allowed, with exit code 2 and nothing written. A run that stops on a
@@ -53,7 +55,46 @@ def _parser():
                      help="config override when TARGET is a config")
     val.add_argument("--force", action="store_true", help="overwrite an existing output folder")
     val.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw = sub.add_parser("sweep", help="run a grid of parameter values as one batch (vmap, sharded)")
+    sw.add_argument("config", help="scene TOML file (see configs/)")
+    sw.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
+                    help="a swept parameter and its values, e.g. --param c=1,2.65,4 (repeat for "
+                         "a grid; names: " + ", ".join(_param_names()) + ")")
+    sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config value for every member (TOML syntax)")
+    sw.add_argument("--out", default=None, help="output folder (default runs/<config name>_sweep)")
+    sw.add_argument("--devices", type=int, default=None,
+                    help="lay the batch over this many devices (default: all; on a CPU, one per "
+                         "core)")
+    sw.add_argument("--force", action="store_true", help="replace an existing output folder")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
+
+
+def _param_names():
+    from .batch import PARAM_KEYS
+    return sorted(PARAM_KEYS)
+
+
+def parse_param(text: str) -> tuple[str, list[float]]:
+    """``"c=1,2.65"`` -> ``("c", [1.0, 2.65])`` (:class:`UsageError` naming what is wrong)."""
+    name, sep, values = text.partition("=")
+    name = name.strip()
+    if not sep or not name:
+        raise UsageError(f"--param {text!r}: expected NAME=V1,V2,... (e.g. --param c=1,2.65)")
+    if name not in _param_names():
+        raise UsageError(f"--param {name!r}: not a sweepable parameter; allowed: "
+                         f"{', '.join(_param_names())}")
+    out = []
+    for item in values.split(","):
+        try:
+            value = float(item)
+        except ValueError:
+            raise UsageError(f"--param {name}: {item.strip()!r} is not a number") from None
+        if not value == value or value in (float("inf"), float("-inf")):
+            raise UsageError(f"--param {name}: {item.strip()!r} is not a finite number")
+        out.append(value)
+    return name, out
 
 
 class _Stop:
@@ -167,7 +208,60 @@ def validate_command(args) -> int:
     if any(r["quantity"].startswith("front") for r in rows):
         print(f"front: {diagnostics.FRONT_DEFINITION}")
     print(f"jsph: wrote {out}/validation.json and {out}/validation.png")
-    return EXIT_OK if all(r["passed"] for r in rows) else EXIT_FAULT
+    return EXIT_OK if all(r["passed"] is not False for r in rows) else EXIT_FAULT
+
+
+def _use_cpu_cores(n: int):
+    """Before JAX starts: n CPU devices (one per core), so that a batch on a CPU is laid over
+    every core. No effect on a GPU's devices; ignored once JAX has started."""
+    import os
+
+    import jax
+    try:
+        jax.config.update("jax_num_cpu_devices", max(1, min(n, os.cpu_count() or 1)))
+    except RuntimeError:  # JAX already running (e.g. called from Python): keep its devices
+        pass
+
+
+def sweep_command(args) -> int:
+    """``jsph sweep``: exit 0 if every member completed, 1 if one faulted, 2 on bad input."""
+    from . import config as config_mod, io, run as run_mod
+    try:
+        values = {}
+        for text in args.param:
+            name, vals = parse_param(text)
+            if name in values:
+                raise UsageError(f"--param {name} given twice; give all its values in one")
+            values[name] = vals
+        if not values:
+            raise UsageError("give at least one --param NAME=V1,V2,... (names: "
+                             + ", ".join(_param_names()) + ")")
+        if args.devices is not None and args.devices < 1:
+            raise UsageError(f"--devices {args.devices}: must be >= 1")
+        cfg = config_mod.load(args.config, args.set)
+        from . import batch
+        size = len(batch.member_configs(cfg, values)[0])
+        out = Path(args.out) if args.out else Path("runs") / f"{Path(args.config).stem}_sweep"
+        out = io.prepare_run_dir(out, force=args.force)
+    except (UsageError, config_mod.ConfigError, io.OutputExistsError, OSError) as err:
+        return _error(err)
+    _use_cpu_cores(args.devices or size)
+    import jax
+    if cfg.solver.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    devices = jax.devices()[:args.devices] if args.devices else None
+    try:
+        result = run_mod.sweep_to_directory(cfg, values, out, progress=not args.no_progress,
+                                            devices=devices)
+    except config_mod.ConfigError as err:
+        return _error(err)
+    report = result["report"]
+    bad = [m for m in report["members"] if not m["stable"]]
+    print(f"jsph: wrote {out}/ ({len(report['members'])} members on {report['devices']} "
+          f"device(s), wall {report['wall_time_s']:.1f} s, compile {report['compile_time_s']:.1f} s)")
+    for m in bad:
+        print(f"jsph: {m['status']}", file=sys.stderr)
+    return EXIT_FAULT if bad else EXIT_OK
 
 
 def main(argv=None) -> int:
@@ -177,6 +271,8 @@ def main(argv=None) -> int:
         return _error(err)
     if args.command == "validate":
         return validate_command(args)
+    if args.command == "sweep":
+        return sweep_command(args)
     return run_command(args)
 
 

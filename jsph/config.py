@@ -104,6 +104,23 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class ProbeConfig:
+    """One ``[[probes]]`` entry (see :mod:`jsph.probes`)."""
+    name: str = _spec(None, doc="probe name: the column of probes.csv (letters, digits, _ . -)")
+    kind: str = _spec(None, choices=("pressure", "level"),
+                      doc="pressure: wall-pressure sensor (Pa); level: water depth at x (m)")
+    position: tuple = _spec(None, shape="point",
+                            doc="[x, y]: pressure: centre of the sensor face; level: x, and y "
+                                "the bottom the depth is measured from, m")
+    size: float | None = _spec(None, lo=0.0, lo_open=True, optional=True,
+                               doc="sensor face length (pressure) or window (level), m "
+                                   "(default scene.dx)")
+
+
+PROBE_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_.-")
+
+
+@dataclass(frozen=True)
 class Config:
     scene: SceneConfig = field(default_factory=SceneConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
@@ -111,16 +128,29 @@ class Config:
     solver: SolverConfig = field(default_factory=SolverConfig)
     sediment: SedimentConfig = field(default_factory=SedimentConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    probes: tuple = ()  #: ProbeConfig entries, ``[[probes]]``
 
     def to_dict(self) -> dict:
         out = {}
         for sec in dataclasses.fields(self):
+            if sec.name == "probes":
+                continue
             out[sec.name] = {k: (list(v) if isinstance(v, tuple) else v)
                              for k, v in dataclasses.asdict(getattr(self, sec.name)).items()}
+        if self.probes:
+            out["probes"] = [{k: (list(v) if isinstance(v, tuple) else v)
+                              for k, v in dataclasses.asdict(p).items()} for p in self.probes]
         return out
 
     def to_toml(self) -> str:
         return dumps_toml(self.to_dict())
+
+
+def tables() -> list[tuple[str, type]]:
+    """``(name, dataclass)`` of every table of a Config: the ``[section]`` tables, then
+    ``("probes[]", ProbeConfig)`` for the ``[[probes]]`` entries."""
+    return [(f.name, f.default_factory) for f in dataclasses.fields(Config)
+            if f.name != "probes"] + [("probes[]", ProbeConfig)]
 
 
 #: the keys ``--set`` may change when a run is resumed (``jsph run --resume``): the end time
@@ -144,11 +174,12 @@ def dumps_toml(data: dict) -> str:
     """Minimal TOML writer for the resolved config (sections of scalars/lists; None omitted)."""
     lines = []
     for section, values in data.items():
-        lines.append(f"[{section}]")
-        for k, v in values.items():
-            if v is not None:
-                lines.append(f"{k} = {_fmt(v)}")
-        lines.append("")
+        for table in (values if isinstance(values, list) else [values]):
+            lines.append(f"[[{section}]]" if isinstance(values, list) else f"[{section}]")
+            for k, v in table.items():
+                if v is not None:
+                    lines.append(f"{k} = {_fmt(v)}")
+            lines.append("")
     return "\n".join(lines)
 
 
@@ -206,6 +237,11 @@ def _check_value(section: str, f: dataclasses.Field, value: Any):
         return value
     if meta.get("shape") == "boxes":
         return _check_boxes(name, value)
+    if meta.get("shape") == "point":
+        numbers = [_finite_float(x) for x in value] if isinstance(value, (list, tuple)) else []
+        if len(numbers) != 2 or any(x is None for x in numbers):
+            raise ConfigError(f"{name} = {_show(value)}: must be [x, y] (two finite numbers, m)")
+        return tuple(numbers)
     if base == "tuple":
         numbers = [_finite_float(x) for x in value] if isinstance(value, (list, tuple)) else [None]
         if any(x is None or x < 0 for x in numbers):
@@ -253,11 +289,13 @@ def from_dict(data: dict) -> Config:
     """Validate a nested dict (as read from TOML) into a :class:`Config`."""
     if not isinstance(data, dict):
         raise ConfigError("config: must be a table of sections")
-    sections = {f.name: f for f in dataclasses.fields(Config)}
+    sections = {f.name: f for f in dataclasses.fields(Config) if f.name != "probes"}
     built = {}
     for key in data:
-        if key not in sections:
-            raise ConfigError(f"{_key(key)}: unknown section; allowed: {', '.join(sections)}")
+        if key not in sections and key != "probes":
+            raise ConfigError(f"{_key(key)}: unknown section; allowed: "
+                              f"{', '.join(sections)}, [[probes]]")
+    built["probes"] = _check_probes(data.get("probes", []))
     for sec_name, sec_field in sections.items():
         cls = sec_field.default_factory
         values = data.get(sec_name, {})
@@ -275,6 +313,52 @@ def from_dict(data: dict) -> Config:
     config = Config(**built)
     _check_consistency(config)
     return config
+
+
+def _check_probes(entries) -> tuple:
+    """``[[probes]]``: a list of tables, each with the keys of :class:`ProbeConfig`."""
+    if isinstance(entries, dict) or not isinstance(entries, list):
+        raise ConfigError("probes: must be an array of tables, [[probes]] (one per probe)")
+    allowed = {f.name: f for f in dataclasses.fields(ProbeConfig)}
+    probes, names = [], set()
+    for k, entry in enumerate(entries):
+        where = f"probes[{k}]"
+        if not isinstance(entry, dict):
+            raise ConfigError(f"{where}: must be a table with keys {', '.join(allowed)}")
+        for key in entry:
+            if key not in allowed:
+                raise ConfigError(f"{where}.{_key(key)}: unknown key; allowed: {', '.join(allowed)}")
+        kwargs = {name: _check_value(where, f, entry.get(name)) for name, f in allowed.items()}
+        name = kwargs["name"]
+        if not name or not set(name) <= PROBE_NAME_CHARS or name == "t":
+            raise ConfigError(f"{where}.name = {_show(name)}: must be letters, digits, _ . - "
+                              "(not 't', the time column)")
+        if name in names:
+            raise ConfigError(f"{where}.name = {_show(name)}: another probe has this name")
+        names.add(name)
+        probes.append(ProbeConfig(**kwargs))
+    return tuple(probes)
+
+
+def _check_probe_places(config: Config):
+    """Every probe lies inside the tank (on its wall planes at most), its face too."""
+    s = config.scene
+    top = s.wall_height
+    for k, p in enumerate(config.probes):
+        x, y = p.position
+        size = p.size if p.size is not None else s.dx
+        where = f"probes[{k}] ({p.name})"
+        tol = 1e-9
+        if not (-tol <= x <= s.tank_width + tol and -tol <= y <= top + tol):
+            raise ConfigError(f"{where}.position = {[x, y]!r}: outside the tank [0, "
+                              f"{s.tank_width!r}] x [0, {top!r}] m (inside a wall or beyond it)")
+        if p.kind == "pressure":
+            on_bed = abs(y) <= tol
+            centre, length = (x, s.tank_width) if on_bed else (y, top)
+            if centre - size / 2 < -tol or centre + size / 2 > length + tol:
+                raise ConfigError(f"{where}: its face ({'x' if on_bed else 'y'} from "
+                                  f"{centre - size / 2:.4g} to {centre + size / 2:.4g} m, size "
+                                  f"{size!r}) reaches outside the tank")
 
 
 def _check_consistency(config: Config):
@@ -299,6 +383,7 @@ def _check_consistency(config: Config):
         raise ConfigError(f"scene.wall_layers = {s.wall_layers!r}: must cover the kernel support "
                           f"2 kappa = {2 * (sv.kappa_max or p.kappa):.3g} (in dx)")
     _check_sediment(config)
+    _check_probe_places(config)
     if config.time.frame_interval > config.time.t_end:
         raise ConfigError(f"time.frame_interval = {config.time.frame_interval!r}: must not exceed "
                           f"time.t_end = {config.time.t_end!r}")
@@ -352,6 +437,9 @@ def apply_overrides(data: dict, overrides) -> dict:
     data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
     for text in overrides or ():
         section, key, value = parse_override(text)
+        if section == "probes":
+            raise ConfigError(f"--set {text!r}: probes are [[probes]] tables; edit them in the "
+                              "config file")
         target = data.setdefault(section, {})
         if not isinstance(target, dict):
             raise ConfigError(f"{_key(section)}: must be a table")
@@ -431,6 +519,10 @@ def reference_markdown() -> str:
             text = "`true`, `false`"
         elif meta.get("shape") == "boxes":
             text = "list of `[x_min, x_max, y_min, y_max]`, min < max, inside the water"
+        elif meta.get("shape") == "point":
+            text = "`[x, y]` inside the tank"
+        elif base == "str":
+            text = "a unique name"
         elif base == "tuple":
             text = "list of numbers >= 0"
         else:
@@ -444,18 +536,18 @@ def reference_markdown() -> str:
     def default(f: dataclasses.Field) -> str:
         value = f.default
         if value is None:
-            return "auto"
+            return "auto" if f.metadata.get("optional") else "required"
         return f"`{_fmt(list(value) if isinstance(value, tuple) else value)}`"
 
     lines = ["| key | type | default | allowed | meaning | unit |",
              "|---|---|---|---|---|---|"]
-    for section in dataclasses.fields(Config):
-        for f in dataclasses.fields(section.default_factory):
+    for section, cls in tables():
+        for f in dataclasses.fields(cls):
             text, unit = meaning(f.metadata.get("doc", ""))
             kind = {"float": "number", "int": "integer", "str": "string", "bool": "bool",
                     "tuple": "list"}[field_type(f)]
             text = text.replace("|", "\\|")
-            lines.append(f"| `{section.name}.{f.name}` | {kind} | {default(f)} | {allowed(f)} "
+            lines.append(f"| `{section}.{f.name}` | {kind} | {default(f)} | {allowed(f)} "
                          f"| {text} | {unit} |")
     lines += [
         "",
@@ -465,7 +557,9 @@ def reference_markdown() -> str:
         "`scene.dx`; `solver.kappa_max` >= `physics.kappa`; `scene.wall_layers` covers the "
         "kernel support (`wall_layers` >= 2 `kappa_max`); `sediment.bottom_layer` is 0 or at "
         "least one `scene.dx` and at most `scene.column_height`; every sediment box lies inside "
-        "the water and contains a particle centre; `time.frame_interval` <= `time.t_end`. "
+        "the water and contains a particle centre; `time.frame_interval` <= `time.t_end`; every "
+        "probe (`[[probes]]`, one table each, names unique) and its sensor face lie inside the "
+        "tank. "
         "On `jsph run --resume` only " + ", ".join(f"`{k}`" for k in RESUME_KEYS)
         + " may change.",
     ]

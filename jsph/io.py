@@ -17,7 +17,9 @@ import numpy as np
 
 #: the files a run writes into its folder (besides ``vtk/frame_XXXX.vtk``)
 RUN_FILES = ("config.toml", "summary.json", "frames.npz", "series.npz", "checkpoint.npz",
-             "snapshots.png", "front.png", "height.png", "diagnostics.png")
+             "snapshots.png", "front.png", "height.png", "diagnostics.png",
+             "snapshots_phase.png", "sediment.png", "sweep.json", "sweep_fronts.png",
+             "probes.csv", "probes.png")
 
 
 class OutputExistsError(FileExistsError):

@@ -181,3 +181,74 @@ def curves(xy, labels, xlabel, ylabel, path):
     for (x, y), label in zip(xy, labels):
         ax.plot(x, y, lw=1.4, label=label)
     return _save_curve_plot(plt, fig, ax, xlabel, ylabel, path)
+
+
+def sweep_fronts(members, path, *, title=None):
+    """The front (solid) and sediment front (dashed, where present) of every member of a
+    sweep against time; ``members`` as in ``sweep.json`` (``params``, ``front``, ...)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2), constrained_layout=True)
+    for k, m in enumerate(members):
+        label = ", ".join(f"{name} = {value:g}" for name, value in m["params"].items())
+        if not m["stable"]:
+            label += " (fault)"
+        color = f"C{k % 10}"
+        if m["front"]:
+            t, x = np.asarray(m["front"]).T
+            ax.plot(t, x, lw=1.3, color=color, label=label)
+        if m.get("sediment_front"):
+            t, x = np.asarray(m["sediment_front"]).T
+            ax.plot(t, x, lw=1.0, ls="--", color=color)
+    if title:
+        ax.set_title(title + ("; dashed: sediment front" if any(
+            m.get("sediment_front") for m in members) else ""), fontsize=9)
+    return _save_curve_plot(plt, fig, ax, "t (s)", "front x (m)", path)
+
+
+def probe_series(values: dict, kinds: dict, path, *, title=None):
+    """Probe values against time: pressure probes (kPa) above, level gauges (m) below."""
+    plt = _plt()
+    groups = [k for k in ("pressure", "level") if any(kinds[n] == k for n in kinds)]
+    fig, axes = plt.subplots(len(groups), 1, figsize=(6.5, 2.6 * len(groups) + 0.6),
+                             sharex=True, squeeze=False, constrained_layout=True)
+    t = np.asarray(values["t"])
+    for ax, group in zip(axes[:, 0], groups):
+        scale = 1e-3 if group == "pressure" else 1.0
+        for name, kind in kinds.items():
+            if kind == group:
+                ax.plot(t, np.asarray(values[name]) * scale, lw=1.0, label=name)
+        ax.set_ylabel("pressure (kPa)" if group == "pressure" else "water depth (m)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1, 0].set_xlabel("t (s)")
+    if title:
+        axes[0, 0].set_title(title, fontsize=9)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def impact_pressure_figure(t, values: dict, path, *, gravity=9.81, rho=1000.0, label="jsph"):
+    """Buchner sensors: the simulated P = p / (rho g H) against T = t sqrt(g/H), with the
+    experiment and the numerical references of :data:`jsph.validation.PRESSURE_DATASETS`."""
+    plt = _plt()
+    H = validation.BUCHNER_GEOMETRY["column_height"]
+    names = [n for n in validation.BUCHNER_PROBES if n in values]
+    fig, axes = plt.subplots(len(names), 1, figsize=(7, 3.0 * len(names) + 0.4), sharex=True,
+                             squeeze=False, constrained_layout=True)
+    T = np.asarray(t) * np.sqrt(gravity / H)
+    for ax, name in zip(axes[:, 0], names):
+        for k, (ref, _, _) in enumerate(validation.PRESSURE_DATASETS[name]["references"]):
+            ax.plot(*validation.pressure_reference(name, ref), lw=0.8, color=f"C{k + 2}",
+                    alpha=0.8, label=ref)
+        ax.plot(T, np.asarray(values[name]) / (rho * gravity * H), lw=0.9, color="C0", label=label)
+        ax.plot(*validation.pressure_reference(name), "o", ms=3, color="k",
+                label="Buchner (2002), experiment")
+        ax.set_ylabel(f"{name}: p / (rho g H)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[-1, 0].set_xlabel("T = t sqrt(g/H)")
+    axes[-1, 0].set_xlim(2.0, 7.0)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

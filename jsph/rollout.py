@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import diagnostics, neighbors
+from . import diagnostics, neighbors, probes
 from .state import SEDIMENT, Params, Particles, Static
 from .step import make_step, phase_properties
 
@@ -101,7 +101,9 @@ def make_advance(static: Static):
             density_error=info.density_error,
             spray_fraction=diagnostics.spray_fraction(info.end_pairs, new.kind, static.dx),
             max_speed=info.max_speed, max_pressure=info.max_pressure,
-            min_pressure=info.min_pressure, max_neighbors=jnp.max(nbrs.count))
+            min_pressure=info.min_pressure, max_neighbors=jnp.max(nbrs.count),
+            probes=probes.sample(static.probes, new, params.kappa * static.dx, static.dx,
+                                 params.gravity))
         finite = (jnp.all(jnp.isfinite(new.position)) & jnp.all(jnp.isfinite(new.velocity))
                   & jnp.all(jnp.isfinite(new.pressure)))
         collapsed = (info.dt < DT_COLLAPSE * params.dt_max) & (info.dt < t_stop - particles.time)
@@ -145,6 +147,15 @@ def unroll(static: Static, particles: Particles, params: Params, n_steps: int, *
 
 def make_chunk(static: Static, buffer_steps: int):
     """Jitted ``chunk(particles, params, t_target) -> (particles, records, count, fault)``."""
+    return jax.jit(chunk_function(static, buffer_steps))
+
+
+def chunk_function(static: Static, buffer_steps: int):
+    """``chunk(particles, params, t_target) -> (particles, records, count, fault)`` (not
+    jitted; :func:`jsph.batch.sweep` vmaps it): steps until ``t_target`` (the last step
+    clipped to it), ``buffer_steps`` steps or the first fault; a faulty step is not kept,
+    its record is past ``count``. A ``t_target`` at or before ``particles.time`` takes no
+    step (a frozen member of a batch)."""
     advance = make_advance(static)
 
     def chunk(particles, params, t_target):
@@ -169,7 +180,7 @@ def make_chunk(static: Static, buffer_steps: int):
             cond, body, (particles, buffer, jnp.array(0, jnp.int32), jnp.array(0, jnp.int32)))
         return p, buf, k, fault
 
-    return jax.jit(chunk)
+    return chunk
 
 
 @dataclass

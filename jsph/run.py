@@ -6,6 +6,7 @@
 * ``frames.npz`` -- ``t [F]``, ``position [F,N,2]``, ``velocity [F,N,2]``, ``pressure [F,N]``,
   ``density [F,N]``, ``kind [N]``; rewritten as frames arrive;
 * ``series.npz`` -- every per-step diagnostic (time, dt, CG iterations, front, ...);
+* ``probes.csv``, ``probes.png`` -- with ``[[probes]]``: every probe at every step;
 * ``checkpoint.npz`` -- the state to continue from (:mod:`jsph.checkpoint`, ``--resume``);
 * ``summary.json`` -- counts, timings, CG statistics, stability, front and column height;
 * ``snapshots.png``, ``front.png``, ``height.png``, ``diagnostics.png``; with sediment also
@@ -20,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import checkpoint, diagnostics, io, plotting, rollout, scenes, validation
+from . import checkpoint, diagnostics, io, plotting, probes, rollout, scenes, validation
 from . import config as config_mod
 from .config import Config
 from .state import SEDIMENT, WALL
@@ -192,8 +193,22 @@ def run_to_directory(config: Config, out, *, progress=True, should_stop=None,
     summary = summarise(scene, traj, t_requested=config.time.t_end)
     summary.update(stopped_by=traj.stopped_by, resumed_at=resumed_at)
     io.write_json(out / "summary.json", summary)
+    if scene.probe_names and traj.series:
+        write_probes(out, scene, traj.series)
     _plot(out, config, scene, traj)
     return dict(summary=summary, trajectory=traj, scene=scene)
+
+
+def write_probes(out: Path, scene, series: dict):
+    """``probes.csv`` (``t`` in s, then one column per probe: Pa or m, every step) and
+    ``probes.png``."""
+    values = probes.table(scene.probe_names, series)
+    header = ",".join(values)
+    rows = np.column_stack([np.asarray(v, np.float64) for v in values.values()])
+    io.atomic_write_text(out / "probes.csv", header + "\n" + "\n".join(
+        ",".join(f"{x:.9g}" for x in row) for row in rows) + "\n")
+    kinds = {p.name: p.kind for p in scene.config.probes}
+    plotting.probe_series(values, kinds, out / "probes.png", title=f"jsph {scene.name} probes")
 
 
 def _plot(out: Path, config: Config, scene, traj):
@@ -241,7 +256,16 @@ def validation_rows(scene, frames: dict, series: dict) -> list[dict]:
     layered hydrostatic state (:func:`jsph.validation.hydrostatic_report`). ``frames`` as in
     ``frames.npz`` (stacked arrays), ``series`` as in ``series.npz``."""
     g, gravity = scene.geometry, float(scene.params.gravity)
+    if validation.is_buchner(g, scene.probe_names):
+        values = probes.table(scene.probe_names, series)
+        return validation.buchner_report(series["time"], values, gravity=gravity,
+                                         rho=scene.fluid_rest_density,
+                                         targets=g.column_height / g.dx >= 79.5)
     if scene.name == "dam_break":
+        if abs(g.column_height / g.column_width - 2.0) > 0.05:
+            raise ValueError(f"no reference for this dam break: the bundled front and height "
+                             f"data are for a column twice as high as wide (n^2 = 2), this one "
+                             f"is {g.column_height / g.column_width:.3g}")
         return validation.dam_break_report(series["time"], series["front"],
                                            series["column_height"], g.column_width,
                                            gravity=gravity)
@@ -263,7 +287,12 @@ def validate_directory(out) -> list[dict]:
     frames = io.read_npz(out / "frames.npz")
     rows = validation_rows(scene, frames, s)
     g, gravity = scene.geometry, float(scene.params.gravity)
-    if scene.name == "dam_break":
+    if validation.is_buchner(g, scene.probe_names):
+        plotting.impact_pressure_figure(s["time"], probes.table(scene.probe_names, s),
+                                        out / "validation.png", gravity=gravity,
+                                        rho=scene.fluid_rest_density,
+                                        label=f"jsph, H/dx = {g.column_height / g.dx:.0f}")
+    elif scene.name == "dam_break":
         plotting.validation_figure(np.r_[0.0, s["time"]], np.r_[g.column_width, s["front"]],
                                    np.r_[g.column_height, s["column_height"]], g.column_width,
                                    out / "validation.png", gravity=gravity,
@@ -272,9 +301,13 @@ def validate_directory(out) -> list[dict]:
         plotting.hydrostatic_figure(frames, np.asarray(scene.particles.rest_density),
                                     scene.static.n_moving, g.dx, gravity, out / "validation.png")
     io.write_json(out / "validation.json", dict(
-        scene=scene.name, dx=g.dx, rows=rows, passed=all(r["passed"] for r in rows),
+        scene=scene.name, dx=g.dx, rows=rows, passed=all(r["passed"] is not False for r in rows),
         front_definition=diagnostics.FRONT_DEFINITION, time_shift_T=validation.TIME_SHIFT_T))
     return rows
+
+
+def _verdict(passed) -> str:
+    return "reported" if passed is None else ("pass" if passed else "FAIL")
 
 
 def format_table(rows) -> str:
@@ -284,5 +317,50 @@ def format_table(rows) -> str:
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(f"{r['dataset']:24s} {r['quantity']:38s} {r['points']:6d} {r['mean']:9.4f} "
-                     f"{r['max']:9.4f}  {r['target']:14s} {'pass' if r['passed'] else 'FAIL'}")
+                     f"{r['max']:9.4f}  {r['target']:14s} {_verdict(r['passed'])}")
     return "\n".join(lines)
+
+
+def sweep_to_directory(config: Config, values: dict, out, *, progress=True, devices=None) -> dict:
+    """Run the grid ``values`` ({name: [v, ...]}, :data:`jsph.batch.PARAM_KEYS`) of
+    ``config`` as one batch (:func:`jsph.batch.sweep`) and write into ``out``:
+
+    * ``config.toml`` -- the resolved base configuration;
+    * ``sweep.json`` -- ``parameters`` ({name: [values]}), ``devices``, ``wall_time_s`` and
+      ``compile_time_s`` of the batch, ``reallocations``, and ``members``: per member its
+      ``params`` ({name: value}), ``front`` (and ``sediment_front`` with sediment) as
+      ``[[t, x], ...]`` at the frame times, ``stable``, ``status`` ("completed" or the fault),
+      ``t_end``, ``steps``, ``wall_time_s`` (the batch's stepping time until the member was
+      done), ``cg_iterations_mean``, ``max_spray_fraction``;
+    * ``sweep_fronts.png`` -- the front (and sediment front) of every member against time.
+    """
+    import dataclasses
+
+    from . import batch
+    out = Path(out)
+    scene, params, particles, labels = batch.members(config, values)
+    io.atomic_write_text(out / "config.toml", config.to_toml())
+    result = batch.sweep(scene, params, particles=particles, labels=labels, progress=progress,
+                         devices=devices)
+    entries = []
+    for i, (label, traj) in enumerate(zip(labels, result.members)):
+        start = batch.member(particles, i)
+        member_scene = dataclasses.replace(scene, params=result.member_params(i), particles=start)
+        s = summarise(member_scene, traj, t_requested=config.time.t_end)
+        entry = dict(index=i, params=label, front=s.get("front", []), stable=s["stable"],
+                     status="completed" if s["stable"] else (s["fault"] or "incomplete"),
+                     t_end=s["t_end"], steps=s["steps"], wall_time_s=traj.wall_time_s,
+                     cg_iterations_mean=s["cg_iterations_mean"],
+                     max_spray_fraction=s["max_spray_fraction"])
+        if scene.n_sediment > 0:
+            entry["sediment_front"] = s.get("sediment_front", [])
+        entries.append(entry)
+    report = dict(scene=scene.name, dx=scene.geometry.dx, t_requested=config.time.t_end,
+                  parameters={k: [float(v) for v in vs] for k, vs in values.items()},
+                  devices=result.devices, wall_time_s=result.wall_time_s,
+                  compile_time_s=result.compile_time_s,
+                  reallocations=[list(r) for r in result.reallocations], members=entries)
+    io.write_json(out / "sweep.json", report)
+    plotting.sweep_fronts(entries, out / "sweep_fronts.png",
+                          title=f"jsph {scene.name} sweep, dx = {scene.geometry.dx} m")
+    return dict(report=report, result=result, scene=scene)

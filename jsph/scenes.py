@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import kernels, validation
+from . import kernels, probes, validation
 from .config import Config, ConfigError
 from .neighbors import estimate_capacity, pair_counts
 from .state import FLUID, SEDIMENT, WALL, Params, Particles, Static
@@ -56,6 +56,11 @@ class Scene:
     @property
     def n_wall(self) -> int:
         return int(np.sum(np.asarray(self.particles.kind) == WALL))
+
+    @property
+    def probe_names(self) -> tuple:
+        """The names of ``static.probes`` (the columns of ``series["probes"]``)."""
+        return tuple(p.name for p in self.config.probes)
 
     @property
     def n_sediment(self) -> int:
@@ -150,7 +155,8 @@ def build(config: Config) -> Scene:
                    s.wall_height + (layers * dx if s.lid else 0.0) + margin),
         tank=tank,
         cg_tol=sv.cg_tol, cg_maxiter=sv.cg_maxiter, scheme=sv.scheme, source=sv.source,
-        free_surface=sv.free_surface, dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx, fluid_rest_density=ph.rho0)
+        free_surface=sv.free_surface, dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx,
+        fluid_rest_density=ph.rho0, probes=probes.from_config(config))
     params = Params(
         c=ph.c, beta=ph.beta, kappa=ph.kappa, nu=ph.nu, gravity=ph.gravity,
         courant=tm.courant, dt_max=tm.dt_max,

@@ -153,6 +153,7 @@ class Static:
       dtype: ``"float32"`` or ``"float64"``.
       fluid_mass: mass of a fluid particle, kg per unit depth (``rho0 dx^2``).
       fluid_rest_density: rho0 of the fluid, kg/m^3.
+      probes: the probes sampled every step, a tuple of :class:`jsph.probes.Probe`.
     """
     n: int
     n_moving: int
@@ -175,6 +176,7 @@ class Static:
     dtype: str = "float32"
     fluid_mass: float = 0.064
     fluid_rest_density: float = 1000.0
+    probes: tuple = ()
 
     def __post_init__(self):
         if self.source not in SOURCE_TERMS:

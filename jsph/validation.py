@@ -312,3 +312,130 @@ def dam_break_face_acceleration(y, width, height, gravity=9.81, n_terms=20000):
     y = np.asarray(y, float)[..., None]
     k = (2 * np.arange(n_terms) + 1) * np.pi / (2 * height)
     return 2 * gravity / height * np.sum(np.cos(k * y) * np.tanh(k * width) / k, axis=-1)
+
+
+# --- impact pressure on the downstream wall: Buchner (2002) ---
+#: the set-up (m): column H x W at the left of a tank; sensor middles on the right wall
+BUCHNER_GEOMETRY = dict(column_height=0.6, column_width=1.2, tank_width=3.22)
+BUCHNER_PROBES = {"P1": 0.16, "P2": 0.584}
+#: per sensor: the experiment and the numerical references (file, column) on the same axes
+PRESSURE_DATASETS = {
+    "P1": dict(experiment=("buchner_2002_pressure_P1_trixiparticles.csv", "P"),
+               references=[("Marrone et al. 2011, H/dx = 40", "marrone_2011_pressure_P1_trixiparticles.csv", "h40"),
+                           ("Marrone et al. 2011, H/dx = 80", "marrone_2011_pressure_P1_trixiparticles.csv", "h80"),
+                           ("Marrone et al. 2011, H/dx = 320", "marrone_2011_pressure_P1_trixiparticles.csv", "h320"),
+                           ("De Courcy et al. 2024", "decourcy_2024_pressure_P4_trixiparticles.csv", "P")]),
+    "P2": dict(experiment=("buchner_2002_pressure_P2_trixiparticles.csv", "P"),
+               references=[("Marrone et al. 2011, H/dx = 40", "marrone_2011_pressure_P2_trixiparticles.csv", "h40"),
+                           ("Marrone et al. 2011, H/dx = 80", "marrone_2011_pressure_P2_trixiparticles.csv", "h80"),
+                           ("Marrone et al. 2011, H/dx = 320", "marrone_2011_pressure_P2_trixiparticles.csv", "h320")]),
+}
+#: P above this (rho g H) means the surge has reached the sensor (P2, higher up, never sees 0.3)
+IMPACT_ARRIVAL_LEVEL = {"P1": 0.3, "P2": 0.1}
+IMPACT_ARRIVAL_TARGET = 0.05        # |dT| of the arrival
+IMPACT_PLATEAU_WINDOW = (3.5, 5.0)  # T: the quasi-static run-up after the first impact
+IMPACT_PLATEAU_TARGET = 0.10        # relative error of the plateau mean
+IMPACT_PEAK_AFTER = 3.0             # T after which no sample may exceed twice the experiment's peak
+IMPACT_NOISE_WINDOW = (3.0, 5.0)
+IMPACT_NOISE_SMOOTHING = 0.2        # T: the running mean the noise is measured against
+IMPACT_NOISE_TARGET = 0.05          # std of P - running mean, in rho g H
+
+
+def load_columns(file: str) -> dict:
+    """The columns of a bundled CSV by header name (numpy arrays)."""
+    text = resources.files("jsph").joinpath("data", file).read_text()
+    rows = [line for line in text.splitlines() if line.strip() and not line.startswith("#")]
+    names = [n.strip() for n in rows[0].split(",")]
+    data = np.array([[float(v) for v in line.split(",")] for line in rows[1:]])
+    return {n: data[:, k] for k, n in enumerate(names)}
+
+
+def pressure_reference(probe: str, which=None):
+    """``(T, P)`` of sensor ``probe``'s experiment (``which=None``) or of the numerical
+    reference labelled ``which`` (:data:`PRESSURE_DATASETS`)."""
+    entry = PRESSURE_DATASETS[probe]
+    if which is None:
+        file, column = entry["experiment"]
+    else:
+        file, column = next((f, c) for label, f, c in entry["references"] if label == which)
+    cols = load_columns(file)
+    return cols[next(iter(cols))], cols[column]
+
+
+def is_buchner(geometry, probe_names) -> bool:
+    """A scene of the Buchner set-up with at least one of its sensors (by name)."""
+    return (all(abs(getattr(geometry, k) - v) < 1e-9 for k, v in BUCHNER_GEOMETRY.items())
+            and any(n in BUCHNER_PROBES for n in probe_names))
+
+
+def impact_metrics(T, P, level=0.3) -> dict:
+    """Of a pressure signal P(T) (dimensionless): ``arrival`` (first T with P above
+    ``level``, interpolated; NaN if never), ``plateau`` (time mean over
+    :data:`IMPACT_PLATEAU_WINDOW`), ``peak`` (max), ``peak_after`` (max after
+    :data:`IMPACT_PEAK_AFTER`) and ``noise`` (std of P minus its running mean over
+    :data:`IMPACT_NOISE_SMOOTHING`, over :data:`IMPACT_NOISE_WINDOW`, on a uniform resampling
+    at 0.005 T; NaN for a signal too sparse to hold it)."""
+    T, P = np.asarray(T, float), np.asarray(P, float)
+    above = np.flatnonzero(P > level)
+    if above.size and above[0] > 0:
+        k = above[0]
+        arrival = T[k - 1] + (level - P[k - 1]) / (P[k] - P[k - 1]) * (T[k] - T[k - 1])
+    else:
+        arrival = float(T[above[0]]) if above.size else math.nan
+    grid = np.arange(IMPACT_PLATEAU_WINDOW[0], IMPACT_PLATEAU_WINDOW[1] + 1e-9, 0.005)
+    inside = T[-1] >= IMPACT_PLATEAU_WINDOW[1] and T[0] <= IMPACT_PLATEAU_WINDOW[0]
+    plateau = float(np.mean(np.interp(grid, T, P))) if inside else math.nan
+    late = T > IMPACT_PEAK_AFTER
+    noise = math.nan
+    lo, hi = IMPACT_NOISE_WINDOW
+    span = IMPACT_NOISE_SMOOTHING / 2
+    if T[0] <= lo - span and T[-1] >= hi + span:
+        step = 0.005
+        fine = np.arange(lo - span, hi + span + 1e-9, step)
+        values = np.interp(fine, T, P)
+        width = int(round(IMPACT_NOISE_SMOOTHING / step)) | 1
+        smooth = np.convolve(values, np.ones(width) / width, mode="same")
+        keep = (fine >= lo) & (fine <= hi)
+        noise = float(np.std((values - smooth)[keep]))
+    return dict(arrival=float(arrival), plateau=plateau, peak=float(np.max(P)),
+                peak_after=float(np.max(P[late])) if late.any() else math.nan, noise=noise)
+
+
+def buchner_report(t, probe_values: dict, *, gravity=9.81, rho=1000.0, targets=True) -> list[dict]:
+    """Compare sensors P1 and P2 of a Buchner run with the experiment (:func:`impact_metrics`).
+
+    ``probe_values`` maps a sensor name to its pressure series (Pa) at the times ``t`` (s).
+    Rows ``dict(dataset, quantity, points, mean, max, target, passed)`` like
+    :func:`dam_break_report`: ``mean`` is the simulated value, ``max`` the experiment's.
+    The targets apply to P1 when ``targets`` (the resolution they were set for, H/dx >= 80);
+    otherwise, and for P2, the rows are reported (``passed`` None)."""
+    H = BUCHNER_GEOMETRY["column_height"]
+    T = np.asarray(t, float) * math.sqrt(gravity / H)
+    rows = []
+    for name in BUCHNER_PROBES:
+        if name not in probe_values:
+            continue
+        level = IMPACT_ARRIVAL_LEVEL[name]
+        sim = impact_metrics(T, np.asarray(probe_values[name], float) / (rho * gravity * H), level)
+        exp = impact_metrics(*pressure_reference(name), level)
+        graded = targets and name == "P1"
+
+        def row(quantity, value, reference, target, passed):
+            rows.append(dict(dataset=f"buchner_2002_{name}", quantity=f"{name} {quantity}",
+                             points=int(len(T)), mean=float(value), max=float(reference),
+                             target=target if graded else "reported",
+                             passed=bool(passed) if graded else None))
+
+        d_arrival = sim["arrival"] - exp["arrival"]
+        row(f"first arrival T (P > {level:g})", sim["arrival"], exp["arrival"],
+            f"|dT| <= {IMPACT_ARRIVAL_TARGET:g}", abs(d_arrival) <= IMPACT_ARRIVAL_TARGET)
+        rel = (sim["plateau"] - exp["plateau"]) / exp["plateau"]
+        row(f"plateau mean, T in [{IMPACT_PLATEAU_WINDOW[0]:g}, {IMPACT_PLATEAU_WINDOW[1]:g}]",
+            sim["plateau"], exp["plateau"], f"rel. error <= {IMPACT_PLATEAU_TARGET:g}",
+            abs(rel) <= IMPACT_PLATEAU_TARGET)
+        row(f"peak after T = {IMPACT_PEAK_AFTER:g}", sim["peak_after"], exp["peak"],
+            "<= 2 x experiment's peak", sim["peak_after"] <= 2.0 * exp["peak"])
+        row(f"noise, T in [{IMPACT_NOISE_WINDOW[0]:g}, {IMPACT_NOISE_WINDOW[1]:g}]",
+            sim["noise"], exp["noise"],
+            f"<= {IMPACT_NOISE_TARGET:g}", sim["noise"] <= IMPACT_NOISE_TARGET)
+    return rows

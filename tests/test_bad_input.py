@@ -23,9 +23,9 @@ from jsph import config
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = (ROOT / "configs" / "dam_break.toml").read_text()
-FIELDS = [(sec.name, f) for sec in dataclasses.fields(config.Config)
-          for f in dataclasses.fields(sec.default_factory)]
-SECTIONS = {sec.name for sec in dataclasses.fields(config.Config)}
+FIELDS = [(name, f) for name, cls in config.tables() if name != "probes[]"
+          for f in dataclasses.fields(cls)]  # [[probes]] entries: tests/test_probes.py
+SECTIONS = {name for name, _ in config.tables()} - {"probes[]"}
 FAST = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 # strings TOML can hold in a basic string (no surrogates, no DEL)
@@ -129,7 +129,7 @@ def test_bad_value_of_every_field_is_one_line_naming_it(section, f, data):
 
 
 @settings(FAST, max_examples=100)
-@given(section=KEY.filter(lambda s: s not in SECTIONS), key=KEY)
+@given(section=KEY.filter(lambda s: s not in SECTIONS and s != "probes"), key=KEY)
 def test_unknown_section_is_named(section, key):
     message = rejection(f"[{toml_string(section)}]\n{toml_string(key)} = 1\n")
     assert message.startswith(_named(section)) and "unknown section" in message

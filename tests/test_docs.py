@@ -21,7 +21,7 @@ USER_DOCS = [README, *DOCS]
 #: the files whose citations must resolve: documentation, package, configs, scripts, notebooks
 SOURCES = sorted([README, *DOCS, *(ROOT / "jsph").rglob("*.py"), *(ROOT / "configs").glob("*.toml"),
                   *(ROOT / "benchmarks").glob("*.py"), *(ROOT / "notebooks").glob("*.ipynb")])
-MAX_README_LINES = 260
+MAX_README_LINES = 290  # raised from 260 with sweeps, probes and their config rows
 SECTIONS = ("scene", "physics", "time", "solver", "sediment", "output")
 #: ``sediment.png`` is a file, not a key
 FILE_SUFFIXES = {"png", "json", "npz", "toml", "vtk", "md", "csv", "py", "ipynb"}
@@ -67,9 +67,9 @@ def test_readme_configuration_reference_is_generated_from_the_code():
 
 def test_configuration_reference_names_every_key():
     text = config.reference_markdown()
-    for sec in dataclasses.fields(config.Config):
-        for f in dataclasses.fields(sec.default_factory):
-            assert f"| `{sec.name}.{f.name}` |" in text, f"{sec.name}.{f.name}"
+    for name, cls in config.tables():
+        for f in dataclasses.fields(cls):
+            assert f"| `{name}.{f.name}` |" in text, f"{name}.{f.name}"
 
 
 def test_readme_is_short():
@@ -143,8 +143,7 @@ def test_links_and_anchors_resolve(path):
 
 
 def _config_keys() -> set[str]:
-    return {f"{sec.name}.{f.name}" for sec in dataclasses.fields(config.Config)
-            for f in dataclasses.fields(sec.default_factory)}
+    return {f"{name}.{f.name}" for name, cls in config.tables() for f in dataclasses.fields(cls)}
 
 
 @pytest.mark.parametrize("path", USER_DOCS, ids=_rel)
