@@ -34,22 +34,29 @@ ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = ["", 'solver.free_surface="soft"', 'solver.source="divergence_free"']
 
 
-def measure(overrides, n_steps, repeats):
-    # a fixed-length unroll cannot re-allocate the neighbour list: give it room up front
-    scene = scenes.build(config.load(ROOT / "configs" / "dam_break.toml",
-                                     ["solver.neighbor_capacity=64", *overrides]))
-    run = jax.jit(lambda p, q: rollout.unroll(scene.static, p, q, n_steps, checkpoint=False))
+def time_unroll(static, particles, params, n_steps: int, repeats: int):
+    """``jax.jit(rollout.unroll)`` of ``n_steps``: ``(first call s, median of repeats s,
+    records, OR of the fault words)``; the first call compiles."""
+    run = jax.jit(lambda p, q: rollout.unroll(static, p, q, n_steps, checkpoint=False))
     t0 = time.perf_counter()
-    final, records, faults = jax.block_until_ready(run(scene.particles, scene.params))
+    _, records, faults = jax.block_until_ready(run(particles, params))
     first = time.perf_counter() - t0
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(run(scene.particles, scene.params))
+        jax.block_until_ready(run(particles, params))
         times.append(time.perf_counter() - t0)
-    word = int(np.bitwise_or.reduce(np.asarray(faults)))
+    return first, statistics.median(times), records, int(np.bitwise_or.reduce(np.asarray(faults)))
+
+
+def measure(overrides, n_steps, repeats):
+    # a fixed-length unroll cannot re-allocate the neighbour list: give it room up front
+    scene = scenes.build(config.load(ROOT / "configs" / "dam_break.toml",
+                                     ["solver.neighbor_capacity=64", *overrides]))
+    first, median, records, word = time_unroll(scene.static, scene.particles, scene.params,
+                                               n_steps, repeats)
     assert word == 0, f"{overrides}: fault word {word} ({rollout.describe_fault(word)})"
-    return dict(first_call_s=first, run_s=statistics.median(times),
+    return dict(first_call_s=first, run_s=median,
                 cg_per_step=float(np.mean(np.asarray(records["cg_iterations"]))),
                 n_particles=int(scene.static.n), n_moving=int(scene.static.n_moving),
                 dx=scene.geometry.dx, dtype=scene.static.dtype)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import resource
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -39,20 +38,12 @@ def rung(dx: float, steps: int, repeats: int) -> dict:
     import numpy as np
 
     from jsph import config, rollout, scenes
+    from step_cost import time_unroll
     scene = scenes.build(config.load(ROOT / "configs" / "dam_break.toml", [f"scene.dx={dx!r}"]))
     st = scene.static
     st = st.replace(capacity=max(st.capacity, 56))  # unroll cannot grow it: room up front
-    run = jax.jit(lambda p, q: rollout.unroll(st, p, q, steps, checkpoint=False))
-    start = time.perf_counter()
-    final, records, faults = jax.block_until_ready(run(scene.particles, scene.params))
-    first = time.perf_counter() - start
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(run(scene.particles, scene.params))
-        times.append(time.perf_counter() - start)
-    word = int(np.bitwise_or.reduce(np.asarray(faults)))
-    per_step = statistics.median(times) / steps
+    first, median, records, word = time_unroll(st, scene.particles, scene.params, steps, repeats)
+    per_step = median / steps
     cg = float(np.mean(np.asarray(records["cg_iterations"])))
     m = st.n_moving
     return dict(dx=dx, n_particles=st.n, n_moving=m, steps=steps, capacity=st.capacity,
@@ -72,6 +63,7 @@ def main(argv=None):
     ap.add_argument("--json", default=str(ROOT / "docs" / "step_ladder.json"))
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "benchmarks"))
     import jax
     began, rows = time.perf_counter(), []
     for dx in sorted(args.dx, reverse=True):
