@@ -290,9 +290,8 @@ class _Batch:
 
     def _compile(self, static):
         clock = _time.perf_counter()
-        self.need = self.alive.copy()
-        compiled = self.layout.compile(static, self.buffer_steps,
-                                       (self.state, self.params, self._targets(0.0)))
+        times = self.layout.put(self.times)  # target arrays of the right shape and sharding
+        compiled = self.layout.compile(static, self.buffer_steps, (self.state, self.params, times))
         self.result.compile_time_s += _time.perf_counter() - clock
         return compiled
 
@@ -376,9 +375,7 @@ class _Batch:
         result.reallocations.append((float(np.min(self.times[self.need])),
                                      *rollout.allocation(static)))
         result.static = static
-        need = self.need
         self.chunk = self._compile(static)
-        self.need = need
 
     def _done(self, i, wall, *, completed):
         traj = self.result.members[i]

@@ -352,7 +352,6 @@ def simulate(scene, params: Params | None = None, *, t_end: float | None = None,
     eps = time_tolerance(p.position.dtype, t_end)
     t0 = float(p.time)
     targets = frame_times(t0, t_end, frame_interval, eps)
-
     if particles is None and history is None:
         _add_frame(traj, p, series_chunks, on_frame)
 
