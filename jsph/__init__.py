@@ -8,7 +8,9 @@ Public API (everything else is internal)::
     final, records, faults = jsph.unroll(scene.static, scene.particles, scene.params, 200)
     scene, params, particles, labels = jsph.sweep_members(config, {"c": [1.0, 2.65, 4.0]})
     result = jsph.sweep(scene, params, particles=particles, labels=labels, t_end=0.5)
+    fit = jsph.calibrate.from_config(jsph.load_config("configs/calibrate_c.toml")).fit
 """
+from . import calibrate
 from .batch import SweepResult, members as sweep_members, sweep
 from .config import Config, ConfigError, load as load_config, loads as loads_config
 from .neighbors import NeighborList
@@ -21,6 +23,6 @@ __all__ = [
     "Config", "ConfigError", "load_config", "loads_config", "NeighborList", "SimulationError",
     "Trajectory", "make_advance", "simulate", "unroll", "Scene", "build_scene", "FLUID",
     "SEDIMENT", "WALL", "Params", "Particles", "Static", "StepInfo", "make_step", "sweep",
-    "sweep_members", "SweepResult",
+    "sweep_members", "SweepResult", "calibrate",
 ]
 __version__ = "0.1.0"

@@ -35,16 +35,11 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from . import rollout
-from .config import Config, ConfigError, loads as loads_config
+from .config import PARAM_KEYS, Config, ConfigError, loads as loads_config
 from .state import Params, Particles, Static
 from .step import phase_properties
 
-#: sweepable parameter -> its configuration key (``--param NAME=...``)
-PARAM_KEYS = {
-    "c": "physics.c", "beta": "physics.beta", "kappa": "physics.kappa", "nu": "physics.nu",
-    "gravity": "physics.gravity", "courant": "time.courant", "dt_max": "time.dt_max",
-    "relaxation_time": "solver.relaxation_time", "art_visc": "solver.artificial_viscosity",
-    "sound_speed": "solver.sound_speed", "shifting": "solver.shifting"}
+#: PARAM_KEYS (from jsph.config): sweepable parameter -> its configuration key (``--param``)
 _GROW = rollout.FAULT_OVERFLOW | rollout.FAULT_WALL_OVERFLOW
 
 

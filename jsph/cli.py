@@ -2,7 +2,9 @@
 ``jsph run --resume DIR [--set time.t_end=T ...]`` and ``jsph validate CONFIG|RUN_DIR
 [--out DIR]`` (exit 1 when a validation target is missed) and ``jsph sweep CONFIG --param
 NAME=V1,V2,... [--param ...] [--set KEY=VALUE ...] [--out DIR] [--devices N]`` (the grid
-product of the values as one batch; exit 1 when a member faulted).
+product of the values as one batch; exit 1 when a member faulted) and ``jsph calibrate
+CONFIG [--set KEY=VALUE ...] [--out DIR]`` (fit the ``[calibrate]`` section's parameters by
+gradient; exit 1 when a fault stopped the fit).
 
 Errors in the input are one line on stderr, ``jsph: error: ...``, naming the field, the
 value and what is allowed, with exit code 2 and nothing written. A run that stops on a
@@ -68,6 +70,15 @@ def _parser():
                          "core)")
     sw.add_argument("--force", action="store_true", help="replace an existing output folder")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cal = sub.add_parser("calibrate", help="fit the [calibrate] parameters by gradient (optax)")
+    cal.add_argument("config", help="scene TOML file with a [calibrate] section "
+                                    "(e.g. configs/calibrate_c.toml)")
+    cal.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a config value, e.g. --set calibrate.iterations=20")
+    cal.add_argument("--out", default=None,
+                     help="output folder (default runs/<config name>_calibrate)")
+    cal.add_argument("--force", action="store_true", help="replace an existing output folder")
+    cal.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
@@ -264,6 +275,35 @@ def sweep_command(args) -> int:
     return EXIT_FAULT if bad else EXIT_OK
 
 
+def calibrate_command(args) -> int:
+    """``jsph calibrate``: exit 0 if the fit ran its iterations, 1 if a fault stopped it, 2 on
+    bad input (nothing written)."""
+    from . import config as config_mod, io, run as run_mod
+    try:
+        cfg = config_mod.load(args.config, args.set)
+        config_mod.require_calibration(cfg)
+        out = Path(args.out) if args.out else Path("runs") / f"{Path(args.config).stem}_calibrate"
+        out = io.prepare_run_dir(out, force=args.force)
+    except (UsageError, config_mod.ConfigError, io.OutputExistsError, OSError) as err:
+        return _error(err)
+    if cfg.solver.dtype == "float64":
+        import jax
+        jax.config.update("jax_enable_x64", True)
+    try:
+        result = run_mod.calibrate_to_directory(cfg, out, progress=not args.no_progress)
+    except config_mod.ConfigError as err:
+        return _error(err)
+    report = result["report"]
+    fitted = ", ".join(f"{n} = {v:.4g}" for n, v in report["fitted"].items())
+    print(f"jsph: wrote {out}/ ({report['iterations']} iterations, {fitted}, loss "
+          f"{report['loss_history'][0]:.3g} -> {report['loss_history'][-1]:.3g}, wall "
+          f"{report['wall_time_s']:.1f} s, compile {report['compile_time_s']:.1f} s)")
+    if report["status"] != "completed":
+        print(f"jsph: the fit stopped: {report['status']}", file=sys.stderr)
+        return EXIT_FAULT
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     try:
         args = _parser().parse_args(argv)
@@ -273,6 +313,8 @@ def main(argv=None) -> int:
         return validate_command(args)
     if args.command == "sweep":
         return sweep_command(args)
+    if args.command == "calibrate":
+        return calibrate_command(args)
     return run_command(args)
 
 

@@ -20,6 +20,18 @@ from .state import DTYPES, FREE_SURFACE_MODES, SCHEMES, SOURCE_TERMS
 
 SCENE_KINDS = ("dam_break", "hydrostatic")
 
+#: the ``Params`` leaves a sweep or a calibration may vary, and the config key of each
+PARAM_KEYS = {
+    "c": "physics.c", "beta": "physics.beta", "kappa": "physics.kappa", "nu": "physics.nu",
+    "gravity": "physics.gravity", "courant": "time.courant", "dt_max": "time.dt_max",
+    "relaxation_time": "solver.relaxation_time", "art_visc": "solver.artificial_viscosity",
+    "sound_speed": "solver.sound_speed", "shifting": "solver.shifting"}
+#: per-step series a calibration can observe (and ``probe:NAME`` for a probe)
+OBSERVABLES = ("front", "column_height", "sediment_front", "sediment_centroid_x",
+               "sediment_centroid_y")
+CALIBRATION_TARGETS = ("synthetic", "martin_moyce")
+OPTIMIZERS = ("adam", "sgd")
+
 
 class ConfigError(ValueError):
     """A configuration problem, reported as one line naming the field."""
@@ -27,9 +39,11 @@ class ConfigError(ValueError):
 
 def _spec(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
           optional=False, shape=None, doc=""):
-    return field(default=default, metadata=dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open,
-                                                 choices=choices, optional=optional, shape=shape,
-                                                 doc=doc))
+    meta = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices,
+                optional=optional, shape=shape, doc=doc)
+    if isinstance(default, dict):  # a table-valued key ({name: ...}), empty by default
+        return field(default_factory=dict, metadata=meta)
+    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -117,6 +131,35 @@ class ProbeConfig:
                                    "(default scene.dx)")
 
 
+@dataclass(frozen=True)
+class CalibrateConfig:
+    """``[calibrate]``: what ``jsph calibrate`` fits, to what, and how (see :mod:`jsph.calibrate`)."""
+    bounds: dict = _spec({}, shape="bounds",
+                         doc="parameters to fit and their bounds, {name = [lo, hi]} (start "
+                             "values: the config's)")
+    target: str = _spec("synthetic", choices=CALIBRATION_TARGETS,
+                        doc="what is fitted: synthetic (a run with the parameters of "
+                            "calibrate.true, observed at calibrate.times) or martin_moyce (the "
+                            "front against Table 2, aligned at Z = 1.44)")
+    true: dict = _spec({}, shape="values",
+                       doc="the synthetic target's parameters, {name = value} (the rest as the config)")
+    observables: tuple = _spec(("front",), shape="names", choices=OBSERVABLES,
+                               doc="observed per-step series (probe:NAME for a probe)")
+    times: tuple = _spec((), shape="times",
+                         doc="observation times of a synthetic target, s")
+    optimizer: str = _spec("adam", choices=OPTIMIZERS, doc="optax optimiser")
+    learning_rate: float = _spec(0.1, lo=0.0, hi=10.0, lo_open=True,
+                                 doc="optimiser step on the unbounded variable of each parameter")
+    decay_steps: int = _spec(0, lo=0, hi=100000,
+                             doc="the learning rate is multiplied by decay_rate every decay_steps "
+                                 "iterations (0: constant)")
+    decay_rate: float = _spec(0.5, lo=0.0, hi=1.0, lo_open=True, doc="learning-rate decay factor")
+    b1: float = _spec(0.9, lo=0.0, hi=1.0, hi_open=True, doc="Adam's first-moment decay")
+    iterations: int = _spec(50, lo=1, hi=100000, doc="optimiser iterations")
+    max_steps: int | None = _spec(None, lo=1, hi=10_000_000, optional=True,
+                                  doc="steps each rollout scans (default 1.5 x the start run's)")
+
+
 PROBE_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_.-")
 
 
@@ -128,6 +171,7 @@ class Config:
     solver: SolverConfig = field(default_factory=SolverConfig)
     sediment: SedimentConfig = field(default_factory=SedimentConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)
     probes: tuple = ()  #: ProbeConfig entries, ``[[probes]]``
 
     def to_dict(self) -> dict:
@@ -167,6 +211,8 @@ def _fmt(v) -> str:
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_key(k)} = {_fmt(x)}" for k, x in v.items()) + "}"
     raise TypeError(f"cannot write {v!r} to TOML")
 
 
@@ -184,8 +230,8 @@ def dumps_toml(data: dict) -> str:
 
 
 def field_type(f: dataclasses.Field) -> str:
-    """The value type of a config field: ``"float"``, ``"int"``, ``"str"``, ``"bool"`` or
-    ``"tuple"`` (``X | None`` fields are optional X)."""
+    """The value type of a config field: ``"float"``, ``"int"``, ``"str"``, ``"bool"``,
+    ``"tuple"`` or ``"dict"`` (``X | None`` fields are optional X)."""
     return str(f.type).split(" |")[0].strip()
 
 
@@ -242,6 +288,15 @@ def _check_value(section: str, f: dataclasses.Field, value: Any):
         if len(numbers) != 2 or any(x is None for x in numbers):
             raise ConfigError(f"{name} = {_show(value)}: must be [x, y] (two finite numbers, m)")
         return tuple(numbers)
+    if meta.get("shape") in ("bounds", "values"):
+        return _check_table(name, value, meta["shape"])
+    if meta.get("shape") == "names":
+        return _check_names(name, value, meta["choices"])
+    if meta.get("shape") == "times":
+        numbers = [_finite_float(x) for x in value] if isinstance(value, (list, tuple)) else [None]
+        if any(x is None or x <= 0 for x in numbers):
+            raise ConfigError(f"{name} = {_show(value)}: must be a list of times > 0 s")
+        return tuple(numbers)
     if base == "tuple":
         numbers = [_finite_float(x) for x in value] if isinstance(value, (list, tuple)) else [None]
         if any(x is None or x < 0 for x in numbers):
@@ -283,6 +338,47 @@ def _check_boxes(name: str, value):
             raise ConfigError(f"{name}[{k}] = {list(box)!r}: needs x_min < x_max and y_min < y_max")
         boxes.append(tuple(float(x) for x in box))
     return tuple(boxes)
+
+
+def _check_table(name: str, value, shape: str) -> dict:
+    """``{param = [lo, hi]}`` (``bounds``, lo < hi) or ``{param = value}`` (``values``), the
+    names from :data:`PARAM_KEYS`."""
+    form = "{name = [lo, hi], ...}" if shape == "bounds" else "{name = value, ...}"
+    if not isinstance(value, dict):
+        raise ConfigError(f"{name} = {_show(value)}: must be an inline table {form}")
+    out = {}
+    for key, item in value.items():
+        where = f"{name}.{_key(key)}"
+        if key not in PARAM_KEYS:
+            raise ConfigError(f"{where}: not a parameter that can be fitted; allowed: "
+                              f"{', '.join(sorted(PARAM_KEYS))}")
+        if shape == "values":
+            number = _finite_float(item)
+            if number is None:
+                raise ConfigError(f"{where} = {_show(item)}: must be a finite number")
+            out[key] = number
+            continue
+        pair = [_finite_float(x) for x in item] if isinstance(item, (list, tuple)) else []
+        if len(pair) != 2 or None in pair:
+            raise ConfigError(f"{where} = {_show(item)}: must be [lo, hi] (two finite numbers)")
+        if not pair[0] < pair[1]:
+            raise ConfigError(f"{where} = {_show(item)}: needs lo < hi")
+        out[key] = tuple(pair)
+    return out
+
+
+def _check_names(name: str, value, choices) -> tuple:
+    """A non-empty list of distinct observable names (``probe:NAME`` for a probe)."""
+    allowed = ", ".join(choices) + ", probe:NAME"
+    if not isinstance(value, (list, tuple)) or not value:
+        raise ConfigError(f"{name} = {_show(value)}: must be a non-empty list of names ({allowed})")
+    for item in value:
+        if not isinstance(item, str) or not (item in choices or (
+                item.startswith("probe:") and len(item) > 6)):
+            raise ConfigError(f"{name}: {_show(item)} is not an observable; allowed: {allowed}")
+    if len(set(value)) != len(value):
+        raise ConfigError(f"{name} = {_show(value)}: names must not repeat")
+    return tuple(value)
 
 
 def from_dict(data: dict) -> Config:
@@ -384,9 +480,91 @@ def _check_consistency(config: Config):
                           f"2 kappa = {2 * (sv.kappa_max or p.kappa):.3g} (in dx)")
     _check_sediment(config)
     _check_probe_places(config)
+    _check_calibration(config)
     if config.time.frame_interval > config.time.t_end:
         raise ConfigError(f"time.frame_interval = {config.time.frame_interval!r}: must not exceed "
                           f"time.t_end = {config.time.t_end!r}")
+
+
+def _value_at(config: Config, key: str):
+    section, name = key.split(".")
+    return getattr(getattr(config, section), name)
+
+
+def _check_param_value(config: Config, key: str, value):
+    """``value`` checked against the range of the config key ``section.name``."""
+    section, name = key.split(".")
+    spec = {f.name: f for f in dataclasses.fields(type(getattr(config, section)))}[name]
+    _check_value(section, spec, value)
+
+
+def _check_calibration(config: Config):
+    """``[calibrate]``: start values inside their bounds, ``true`` values allowed for their
+    keys, kappa within the list's ``kappa_max``, probes that exist, times within reach."""
+    cal = config.calibrate
+    kappa_max = config.solver.kappa_max or config.physics.kappa
+    for name, (lo, hi) in cal.bounds.items():
+        key = PARAM_KEYS[name]
+        start = _value_at(config, key)
+        if start is not None and not lo < start < hi:
+            raise ConfigError(f"calibrate.bounds.{name} = {[lo, hi]!r}: the start value {key} = "
+                              f"{start!r} must lie strictly inside")
+        for end in (lo, hi):
+            try:
+                _check_param_value(config, key, end)
+            except ConfigError as err:
+                raise ConfigError(f"calibrate.bounds.{name} = {[lo, hi]!r}: {err}") from None
+        if name == "kappa" and hi > kappa_max + 1e-12:
+            raise ConfigError(f"calibrate.bounds.kappa = {[lo, hi]!r}: the upper bound exceeds "
+                              f"solver.kappa_max = {kappa_max!r} (set solver.kappa_max >= {hi!r})")
+    for name, value in cal.true.items():
+        try:
+            _check_param_value(config, PARAM_KEYS[name], value)
+        except ConfigError as err:
+            raise ConfigError(f"calibrate.true.{name} = {value!r}: {err}") from None
+        if name == "kappa" and value > kappa_max + 1e-12:
+            raise ConfigError(f"calibrate.true.kappa = {value!r}: exceeds solver.kappa_max = "
+                              f"{kappa_max!r}")
+    names = {p.name for p in config.probes}
+    for item in cal.observables:
+        if item.startswith("probe:") and item[6:] not in names:
+            raise ConfigError(f"calibrate.observables: {item!r} names no [[probes]] entry; "
+                              f"probes: {', '.join(sorted(names)) or 'none'}")
+
+
+def require_calibration(config: Config):
+    """Raise ConfigError unless ``[calibrate]`` says what to fit (and, for a synthetic
+    target, the true parameters): the checks ``jsph calibrate`` adds to a valid config."""
+    cal = config.calibrate
+    if not cal.bounds:
+        raise ConfigError("calibrate.bounds: empty; name the parameters to fit, e.g. "
+                          "bounds = {c = [1.0, 5.0]} (see configs/calibrate_c.toml)")
+    if cal.target == "synthetic" and not cal.true:
+        raise ConfigError("calibrate.true: a synthetic target needs its parameters, e.g. "
+                          "true = {c = 2.65}")
+    if cal.target == "synthetic" and not cal.times:
+        raise ConfigError("calibrate.times: a synthetic target needs its observation times, "
+                          "e.g. times = [0.05, 0.1, 0.15, 0.2]")
+    if cal.target == "synthetic" and max(cal.times) > config.time.t_end:
+        raise ConfigError(f"calibrate.times: {max(cal.times)!r} s is after time.t_end = "
+                          f"{config.time.t_end!r} s")
+    if cal.target == "martin_moyce":
+        s = config.scene
+        if cal.observables != ("front",):
+            raise ConfigError(f"calibrate.observables = {list(cal.observables)!r}: the "
+                              "martin_moyce target observes the front only; use [\"front\"]")
+        if s.kind != "dam_break" or abs(s.column_height / s.column_width - 2.0) > 0.05:
+            raise ConfigError("calibrate.target = \"martin_moyce\": needs a dam break with a "
+                              "column twice as high as wide (scene.column_height = 2 "
+                              "scene.column_width), the experiment's geometry")
+    if "beta" in cal.bounds and config.solver.free_surface != "soft":
+        raise ConfigError("calibrate.bounds.beta: beta has no gradient with the hard "
+                          "free-surface threshold; set solver.free_surface = \"soft\"")
+    sed = config.sediment
+    sediment = [o for o in cal.observables if o.startswith("sediment")]
+    if sediment and not (sed.boxes or sed.bottom_layer > 0 or sed.random_fraction > 0):
+        raise ConfigError(f"calibrate.observables: {sediment[0]!r} needs sediment in the scene "
+                          "(the [sediment] section makes none)")
 
 
 def _check_sediment(config: Config):
@@ -513,7 +691,17 @@ def reference_markdown() -> str:
 
     def allowed(f: dataclasses.Field) -> str:
         meta, base = f.metadata, field_type(f)
-        if meta.get("choices"):
+        params = ", ".join(f"`{k}`" for k in sorted(PARAM_KEYS))
+        if meta.get("shape") == "names":
+            text = ("list of " + ", ".join(f'`"{c}"`' for c in meta["choices"])
+                    + ', `"probe:NAME"`')
+        elif meta.get("shape") == "bounds":
+            text = f"`{{name = [lo, hi]}}`, lo < hi, names from {params}"
+        elif meta.get("shape") == "values":
+            text = f"`{{name = value}}`, names from {params}"
+        elif meta.get("shape") == "times":
+            text = "list of times > 0, at most `time.t_end`"
+        elif meta.get("choices"):
             text = ", ".join(f'`"{c}"`' for c in meta["choices"])
         elif base == "bool":
             text = "`true`, `false`"
@@ -534,7 +722,7 @@ def reference_markdown() -> str:
         return text + (", or unset" if meta.get("optional") else "")
 
     def default(f: dataclasses.Field) -> str:
-        value = f.default
+        value = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         if value is None:
             return "auto" if f.metadata.get("optional") else "required"
         return f"`{_fmt(list(value) if isinstance(value, tuple) else value)}`"
@@ -545,7 +733,7 @@ def reference_markdown() -> str:
         for f in dataclasses.fields(cls):
             text, unit = meaning(f.metadata.get("doc", ""))
             kind = {"float": "number", "int": "integer", "str": "string", "bool": "bool",
-                    "tuple": "list"}[field_type(f)]
+                    "tuple": "list", "dict": "table"}[field_type(f)]
             text = text.replace("|", "\\|")
             lines.append(f"| `{section}.{f.name}` | {kind} | {default(f)} | {allowed(f)} "
                          f"| {text} | {unit} |")
@@ -559,7 +747,13 @@ def reference_markdown() -> str:
         "least one `scene.dx` and at most `scene.column_height`; every sediment box lies inside "
         "the water and contains a particle centre; `time.frame_interval` <= `time.t_end`; every "
         "probe (`[[probes]]`, one table each, names unique) and its sensor face lie inside the "
-        "tank. "
+        "tank; a calibrated parameter's start value lies strictly inside its "
+        "`calibrate.bounds`, and the bounds and `calibrate.true` are allowed values of the "
+        "parameter's own key (kappa at most `solver.kappa_max`); a `probe:NAME` observable names "
+        "a `[[probes]]` entry. `jsph calibrate` also needs `calibrate.bounds`, and for a "
+        "synthetic target `calibrate.true` and `calibrate.times` (ending by `time.t_end`); "
+        "fitting `beta` needs `solver.free_surface = \"soft\"`; the martin_moyce target "
+        "observes the front of a column twice as high as wide. "
         "On `jsph run --resume` only " + ", ".join(f"`{k}`" for k in RESUME_KEYS)
         + " may change.",
     ]

@@ -65,6 +65,18 @@ def write_marker_block(path, name: str, body: str):
     atomic_write_text(path, text)
 
 
+def refresh_block(json_path, doc, name: str, block, measure=None) -> str:
+    """A benchmark's last two moves: store ``measure()`` (when given) as JSON at
+    ``json_path``, then rewrite the block ``name`` of ``doc`` as ``block(result)`` from the
+    stored JSON (so ``--render`` can redo the text without measuring). Returns the text."""
+    json_path = Path(json_path)
+    if measure is not None:
+        json_path.write_text(json.dumps(_jsonable(measure()), indent=2) + "\n")
+    text = block(json.loads(json_path.read_text()))
+    write_marker_block(doc, name, text)
+    return text
+
+
 def _jsonable(obj):
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}

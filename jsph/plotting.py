@@ -252,3 +252,41 @@ def impact_pressure_figure(t, values: dict, path, *, gravity=9.81, rho=1000.0, l
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
+
+
+def calibration_figure(report: dict, path):
+    """A calibration's convergence (``calibration.json``): the loss against iteration, each
+    fitted parameter against iteration (with the true value of a synthetic target), and
+    each observable's target against the fitted rollout at the observation times."""
+    plt = _plt()
+    names = list(report["param_history"])
+    observables = list(report["target"])
+    cols = 1 + len(names) + len(observables)
+    fig, axes = plt.subplots(1, cols, figsize=(3.3 * cols, 3.2), squeeze=False,
+                             constrained_layout=True)
+    ax = axes[0, 0]
+    ax.semilogy(np.arange(len(report["loss_history"])), report["loss_history"], lw=1.4)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("loss")
+    ax.grid(alpha=0.3)
+    for ax, name in zip(axes[0, 1:], names):
+        ax.plot(report["param_history"][name], lw=1.4, label="fit")
+        if report.get("true") and name in report["true"]:
+            ax.axhline(report["true"][name], color="k", ls="--", lw=1.0, label="true")
+        ax.set_xlabel("iteration")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax, name in zip(axes[0, 1 + len(names):], observables):
+        ax.plot(report["times"], report["target"][name], "ko", ms=4, label="target")
+        ax.plot(report["times"], report["predicted"][name], lw=1.4, label="fitted")
+        if "initial_predicted" in report:
+            ax.plot(report["times"], report["initial_predicted"][name], lw=1.0, ls=":",
+                    label="start")
+        ax.set_xlabel(report.get("time_axis", "t (s)"), fontsize=8)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

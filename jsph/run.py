@@ -364,3 +364,47 @@ def sweep_to_directory(config: Config, values: dict, out, *, progress=True, devi
     plotting.sweep_fronts(entries, out / "sweep_fronts.png",
                           title=f"jsph {scene.name} sweep, dx = {scene.geometry.dx} m")
     return dict(report=report, result=result, scene=scene)
+
+
+def calibrate_to_directory(config: Config, out, *, progress=True) -> dict:
+    """The calibration of ``config.calibrate`` (:func:`jsph.calibrate.from_config`), written
+    into ``out``:
+
+    * ``config.toml`` -- the resolved configuration;
+    * ``calibration.json`` -- ``fitted``, ``initial`` and (synthetic target) ``true`` and
+      ``error`` (fitted - true) as {name: value}; ``loss_history``, ``param_history``
+      ({name: [values]}), ``grad_norm_history`` (per iteration); ``times``, ``target`` and
+      ``predicted`` and ``initial_predicted`` ({observable: [values]}, the fitted and the
+      start parameters' rollouts), ``scale``,
+      ``time_axis``; for the Martin & Moyce target ``holdout`` and ``holdout_initial``
+      ({quantity: error} of the fitted and the start parameters on data not fitted);
+      ``iterations`` done, ``status`` ("completed" or the fault), ``wall_time_s``
+      (iterations), ``compile_time_s``, ``max_steps``, ``reallocations``;
+    * ``calibration.png`` -- loss, parameters and observables (:func:`plotting.calibration_figure`).
+    """
+    from . import calibrate
+    out = Path(out)
+    io.atomic_write_text(out / "config.toml", config.to_toml())
+    cal = calibrate.from_config(config, progress=progress)
+    fit = cal.fit
+    report = dict(
+        scene=cal.scene.name, dx=cal.scene.geometry.dx, target_kind=config.calibrate.target,
+        fitted=fit.fitted, initial=fit.initial, loss_history=fit.loss_history,
+        param_history=fit.param_history, grad_norm_history=fit.grad_norm_history,
+        times=cal.times, time_axis=cal.time_axis,
+        target={k: v.tolist() for k, v in cal.target.items()},
+        predicted={k: v.tolist() for k, v in cal.predicted.items()},
+        initial_predicted={k: v.tolist() for k, v in cal.initial_predicted.items()},
+        scale={k: np.asarray(v).tolist() for k, v in cal.scale.items()},
+        iterations=len(fit.loss_history),
+        status="completed" if not fit.fault_message else fit.fault_message,
+        wall_time_s=fit.wall_time_s, compile_time_s=fit.compile_time_s,
+        max_steps=fit.max_steps, reallocations=[list(r) for r in fit.reallocations])
+    if cal.true is not None:
+        report["true"] = dict(cal.true)
+        report["error"] = {n: v - cal.true[n] for n, v in fit.fitted.items() if n in cal.true}
+    if cal.holdout is not None:
+        report["holdout"], report["holdout_initial"] = cal.holdout, cal.holdout_initial
+    io.write_json(out / "calibration.json", report)
+    plotting.calibration_figure(report, out / "calibration.png")
+    return dict(report=report, calibration=cal)

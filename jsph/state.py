@@ -99,10 +99,10 @@ class Params:
         fluid pairs (0 switches it off).
       sound_speed: reference speed in the artificial viscosity, m/s. A scene sets
         ``10 sqrt(2 g H)``.
+      shifting: Fickian shifting coefficient A (Lind et al. 2012), 0 = off.
 
     The defaults are those :func:`jsph.scenes.build` computes for the default dam break
     (``configs/dam_break.toml``: dx = 0.008 m, H = 0.292 m).
-      shifting: Fickian shifting coefficient A (Lind et al. 2012), 0 = off.
     """
     c: jax.Array = 1.0
     beta: jax.Array = 0.95

@@ -99,6 +99,22 @@ def bad_values(f):
         good = st.lists(st.floats(0, 10), max_size=4)
         return st.one_of(NUMBER, TEXT, st.booleans(), st.builds(
             lambda xs, x, i: xs[:i] + [x] + xs[i:], good, bad_item, st.integers(0, 4)))
+    if kind == "dict":  # {param = [lo, hi]} (bounds) or {param = value} (values)
+        param = st.sampled_from(sorted(config.PARAM_KEYS))
+        unfinished = st.sampled_from([math.nan, math.inf, 10 ** 400])
+        if f.metadata["shape"] == "bounds":
+            bad_item = st.one_of(
+                NUMBER, TEXT, st.booleans(), st.lists(st.floats(0, 1), max_size=1),
+                st.lists(st.floats(0, 1), min_size=3, max_size=4),
+                st.tuples(st.floats(-10, 10), st.floats(-10, 10)).filter(
+                    lambda t: t[0] >= t[1]).map(list),
+                st.tuples(st.floats(0, 1), unfinished).map(list))
+        else:
+            bad_item = st.one_of(TEXT, st.booleans(), unfinished, st.lists(st.floats(0, 1)))
+        return st.one_of(NUMBER, TEXT, st.booleans(), st.lists(st.integers(), max_size=2),
+                         st.dictionaries(KEY.filter(lambda k: k not in config.PARAM_KEYS),
+                                         st.integers(), min_size=1, max_size=2),
+                         st.dictionaries(param, bad_item, min_size=1, max_size=2))
     wrong = [OTHER, st.booleans(), st.sampled_from([math.nan, math.inf, -math.inf])]
     if kind == "int":
         wrong.append(st.floats())

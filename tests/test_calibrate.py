@@ -94,3 +94,167 @@ def test_synthetic_recovery_of_c_from_the_sediment_centroid(scene):
     assert set(result.faults) == {0}
     assert result.loss_history[-1] < 1e-2 * result.loss_history[0]
     assert result.fitted["c"] == pytest.approx(2.65, abs=0.03)
+
+
+def test_fit_regrows_short_lists_and_horizon_and_redoes_the_iteration(scene):
+    """A fit started with a neighbour list too small (24 slots; the rollout needs 32) and a
+    horizon too short (40 steps; 0.05 s takes 51) grows both at once (one re-allocation:
+    40 slots, 60 steps) and redoes the iteration: its loss is that of a rollout with ample
+    lists."""
+    s, st = scene
+    times = jnp.linspace(0.01, 0.05, 5)
+
+    def loss(records):
+        return jnp.mean(calibrate.observe(records, "sediment_centroid_x", times))
+
+    result = calibrate.fit(st.replace(capacity=24), s.particles, s.params, loss,
+                           bounds={"c": (1.0, 5.0)}, t_end=0.05, max_steps=40, iterations=1)
+    assert result.fault_message == "" and result.faults == [0]
+    assert [r[0] for r in result.reallocations] == [0]
+    assert result.static.capacity == 40 and result.max_steps == 60
+    _, records, faults = jax.jit(lambda p: calibrate.unroll_to(st, s.particles, p, 0.05, 60))(
+        s.params)
+    assert int(np.bitwise_or.reduce(np.asarray(faults))) == 0
+    assert result.loss_history[0] == pytest.approx(float(loss(records)), rel=1e-5)
+
+
+def test_calibrate_cli_moves_c_towards_the_truth_and_writes_its_report(tmp_path):
+    """configs/calibrate_c.toml, observed to 0.1 s, for 4 iterations: the loss falls at every
+    iteration and c rises from 1.5 towards the true 2.65; calibration.json and
+    calibration.png are written."""
+    from jsph import cli
+    import json
+    out = tmp_path / "cal"
+    code = cli.main(["calibrate", str(ROOT / "configs" / "calibrate_c.toml"), "--out", str(out),
+                     "--set", "calibrate.iterations=4", "--set", "time.t_end=0.1", "--set",
+                     "calibrate.times=[0.01,0.02,0.03,0.04,0.05,0.06,0.07,0.08,0.09,0.1]",
+                     "--no-progress"])
+    assert code == 0
+    report = json.loads((out / "calibration.json").read_text())
+    assert (out / "calibration.png").stat().st_size > 1000
+    assert report["initial"] == {"c": 1.5} and report["true"] == {"c": 2.65}
+    assert report["status"] == "completed" and report["iterations"] == 4
+    loss, c = report["loss_history"], report["param_history"]["c"]
+    assert all(b < a for a, b in zip(loss, loss[1:])), loss
+    assert all(1.5 <= a < b < 2.65 for a, b in zip(c, c[1:])), c
+    assert report["fitted"]["c"] == c[-1]
+    assert report["error"]["c"] == pytest.approx(c[-1] - 2.65)
+    assert set(report["target"]) == {"sediment_centroid_x", "sediment_centroid_y"}
+    assert len(report["target"]["sediment_centroid_x"]) == len(report["times"]) == 10
+    assert len(report["grad_norm_history"]) == 4 and report["wall_time_s"] > 0
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["calibrate.bounds={}"], "calibrate.bounds: empty"),
+    (["calibrate.true={}"], "calibrate.true: a synthetic target needs"),
+    (["calibrate.bounds={c=[2.0,5.0]}"], "the start value physics.c = 1.5 must lie strictly"),
+    (["calibrate.bounds={kappa=[1.2,1.6]}"], "exceeds solver.kappa_max"),
+    (["calibrate.observables=['probe:P9']"], "'probe:P9' names no [[probes]] entry"),
+    (["calibrate.times=[0.1,0.3]"], "0.3 s is after time.t_end = 0.2 s"),
+    (["sediment.bottom_layer=0.0"], "'sediment_centroid_x' needs sediment"),
+])
+def test_calibrate_cli_refuses_bad_input_and_writes_nothing(tmp_path, capsys, overrides, message):
+    from jsph import cli
+    out = tmp_path / "cal"
+    code = cli.main(["calibrate", str(ROOT / "configs" / "calibrate_c.toml"), "--out", str(out),
+                     "--no-progress", *[f"--set={o}" for o in overrides]])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (['solver.free_surface="hard"'], "beta has no gradient with the hard free-surface"),
+    (["calibrate.observables=['front','column_height']"], "observes the front only"),
+    (["scene.column_height=0.2"], "a column twice as high as wide"),
+    (["time.t_end=0.2"], "the Martin & Moyce points need the run to t ="),
+    (["solver.kappa_max=1.4"], "exceeds solver.kappa_max = 1.4"),
+])
+def test_martin_moyce_fit_refuses_what_it_cannot_score(tmp_path, capsys, overrides, message):
+    from jsph import cli
+    out = tmp_path / "fit"
+    code = cli.main(["calibrate", str(ROOT / "configs" / "fit_beta_kappa.toml"), "--out",
+                     str(out), "--no-progress", *[f"--set={o}" for o in overrides]])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_aligned_front_crosses_the_origin_at_the_experiments_time():
+    """A front Z(t) = 1 + 2 t (in T units) reaches Z = 1.44 at T = 0.22; aligned, it is read
+    at T - 1.19 + 0.22, and its derivative in the values is that of the interpolation."""
+    a, g = 0.146, 9.81
+    rate = np.sqrt(2 * g / a)
+    t = jnp.linspace(0.0, 0.3, 301)
+    records = {"time": t, "front": a * (1.0 + 2.0 * t * rate)}
+    T = jnp.array([1.19, 2.0, 2.5])
+    Z = calibrate.aligned_front(records, a, T)
+    np.testing.assert_allclose(np.asarray(Z), 1.0 + 2.0 * (np.asarray(T) - 1.19 + 0.22),
+                               rtol=1e-5)
+    # a uniform speed-up of the front (front * s) moves the crossing and the readings
+    dZ = jax.grad(lambda s: calibrate.aligned_front(
+        {"time": t, "front": records["front"] * s}, a, T)[1])(1.0)
+    # Z_s(T) = s (1 + 2 tau), crossing at tau* = (1.44/s - 1)/2, read at tau* + 0.81
+    expected = jax.grad(lambda s: s * (1.0 + 2.0 * ((1.44 / s - 1.0) / 2.0 + 0.81)))(1.0)
+    assert float(dZ) == pytest.approx(float(expected), rel=1e-4)
+
+
+def _gradient_checks():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("gradient_checks",
+                                                  ROOT / "benchmarks" / "gradient_checks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_CHECKS = {}
+
+
+def _checked(scene_name, mode):
+    """The float64 rows of benchmarks/gradient_checks.py for one scene and mode (cached)."""
+    if (scene_name, mode) not in _CHECKS:
+        with jax.enable_x64(True):
+            _CHECKS[scene_name, mode] = _gradient_checks().check(scene_name, mode, "float64",
+                                                                 [1, 5, 20])
+    return _CHECKS[scene_name, mode]
+
+
+_KNOWN = {  # (scene, mode, leaf): why AD and FD differ by more than 1e-4 today
+    "positions": "on the tank at rest the derivative in the initial positions misses a term "
+                 "(1e-1 after one step while the differences converge; both modes; not the "
+                 "shifting): open",
+    "beta": "the masks derived from the soft indicator are still hard 0.5 thresholds "
+            "(frozen-mask derivative); on the dam break its derivative is below the noise",
+    "c/kappa": "after 20 steps of the dam break a frozen mask (free surface or wall guard) "
+               "switches inside the difference step",
+}
+
+
+def _gradient_case(scene_name, mode, leaf):
+    reason = None
+    if leaf == "positions" and scene_name == "tank at rest":
+        reason = _KNOWN["positions"]
+    elif leaf == "beta" and mode == "soft" and scene_name == "tank at rest":
+        reason = _KNOWN["beta"]
+    elif leaf in ("c", "kappa") and scene_name == "dam break":
+        reason = _KNOWN["c/kappa"]
+    marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
+    return pytest.param(scene_name, mode, leaf, marks=marks, id=f"{scene_name}-{mode}-{leaf}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene_name, mode, leaf", [
+    _gradient_case(s, m, leaf) for s in ("tank at rest", "dam break") for m in ("hard", "soft")
+    for leaf in ("c", "beta", "kappa", "gravity", "nu", "positions")])
+def test_gradient_checks_of_every_leaf(scene_name, mode, leaf):
+    """benchmarks/gradient_checks.py in float64: jax.grad of 1-, 5- and 20-step rollouts
+    (a sediment layer at the bed) against central differences, within 1e-4 wherever the
+    derivative is resolved; in hard mode beta has none (AD and FD both zero). The known
+    misses are strict xfails naming their cause (about 10 min for all cases)."""
+    rows = [r for r in _checked(scene_name, mode) if r["leaf"] == leaf]
+    assert len(rows) == 3 and all(r["fault"] == 0 for r in rows)
+    assert all(r["status"] != "miss" for r in rows), [(r["steps"], r["rel_error"]) for r in rows]
+    if leaf == "beta" and mode == "hard":
+        assert all(r["status"] == "zero (both)" for r in rows)
+    if leaf in ("c", "kappa", "gravity"):
+        assert all(r["status"] == "ok" for r in rows)  # resolved, not zero

@@ -49,9 +49,10 @@ def test_override_and_resolved_config_roundtrip():
     assert again == cfg
 
 
-def test_shipped_configs_load():
+def test_shipped_configs_load_and_their_resolved_form_roundtrips():
     for path in sorted((ROOT / "configs").glob("*.toml")):
-        jsph.load_config(path)
+        cfg = jsph.load_config(path)
+        assert config.loads(cfg.to_toml()) == cfg, path.name  # [calibrate] tables included
 
 
 def _jsph(*args, cwd):

@@ -31,21 +31,26 @@ def _mean_fluid_x(scene, n_steps):
 SEDIMENT_LAYER = ("sediment.bottom_layer=0.08", "physics.c=2.65")
 
 
-@pytest.mark.parametrize("leaf, eps, overrides", [("gravity", 1e-3, ()), ("kappa", 1e-5, ()),
-                                                  ("c", 1e-4, SEDIMENT_LAYER)])
-def test_gradient_of_rollout_matches_central_differences(x64, leaf, eps, overrides):
-    scene = _scene("float64", *overrides, cg_tol=1e-11)
+#: the central-difference step of each leaf checked (absolute)
+GRADIENT_EPS = {"gravity": 1e-3, "kappa": 1e-5, "c": 1e-4}
+
+
+def test_gradient_of_rollout_matches_central_differences(x64):
+    """One jax.grad of a 20-step rollout of the default dam break (with the sediment layer,
+    so c acts) against central differences in gravity, kappa and c: within 1e-4."""
+    scene = _scene("float64", *SEDIMENT_LAYER, cg_tol=1e-11)
     loss = _mean_fluid_x(scene, 20)
     params = scene.params
     (value, faults), grads = jax.value_and_grad(loss, has_aux=True)(params)
     assert int(jnp.max(faults)) == 0
-    grad = float(getattr(grads, leaf))
-    p0 = float(getattr(params, leaf))
-    plus = float(loss(params.replace(**{leaf: jnp.asarray(p0 + eps)}))[0])
-    minus = float(loss(params.replace(**{leaf: jnp.asarray(p0 - eps)}))[0])
-    fd = (plus - minus) / (2 * eps)
-    assert np.isfinite(grad) and grad != 0.0
-    assert abs(grad - fd) <= 1e-4 * abs(fd), (grad, fd)
+    for leaf, eps in GRADIENT_EPS.items():
+        grad = float(getattr(grads, leaf))
+        p0 = float(getattr(params, leaf))
+        plus = float(loss(params.replace(**{leaf: jnp.asarray(p0 + eps)}))[0])
+        minus = float(loss(params.replace(**{leaf: jnp.asarray(p0 - eps)}))[0])
+        fd = (plus - minus) / (2 * eps)
+        assert np.isfinite(grad) and grad != 0.0, leaf
+        assert abs(grad - fd) <= 1e-4 * abs(fd), (leaf, grad, fd)
 
 
 def test_vmap_over_params_matches_single_runs():
