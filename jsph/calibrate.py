@@ -176,26 +176,14 @@ def fit(static: Static, particles: Particles, params: Params, loss_of_records, *
         (value, fault), grads = step(z)
         fault = int(fault)
         if fault & (_GROW | FAULT_HORIZON):
-            grown = rollout._grow(result.static, fault)
-            if grown.capacity > max_capacity:
-                result.faults.append(fault)
-                result.fault_message = (f"iteration {k}: neighbour list overflow with capacity "
-                                        f"{result.static.capacity} (hard limit {max_capacity})")
+            if not _regrow(result, fault, k, max_capacity):
                 break
-            result.static = grown
-            if fault & FAULT_HORIZON:
-                result.max_steps = int(math.ceil(result.max_steps * 1.5))
-            result.reallocations.append((k, *rollout.allocation(grown), result.max_steps))
             compile_start = _time.perf_counter()
             step = compile_step()
             start += _time.perf_counter() - compile_start  # a recompile is not iteration time
             continue  # redo the iteration with the larger list (or horizon)
         values = {n: float(v) for n, v in values_of(z).items()}
-        result.loss_history.append(float(value))
-        result.grad_norm_history.append(float(optax.tree.norm(grads)))
-        result.faults.append(fault)
-        for n in names:
-            result.param_history[n].append(values[n])
+        _record(result, float(value), values, float(optax.tree.norm(grads)), fault)
         if callback is not None:
             callback(k, float(value), values)
         if fault or not np.isfinite(float(value)):
@@ -209,6 +197,32 @@ def fit(static: Static, particles: Particles, params: Params, loss_of_records, *
     result.wall_time_s = _time.perf_counter() - start
     result.fitted = {n: float(v) for n, v in values_of(z).items()}
     return result
+
+
+def _record(result: FitResult, loss: float, values: dict, grad_norm: float, fault: int):
+    """Append one iteration to the histories of ``result``."""
+    result.loss_history.append(loss)
+    result.grad_norm_history.append(grad_norm)
+    result.faults.append(fault)
+    for name, value in values.items():
+        result.param_history[name].append(value)
+
+
+def _regrow(result: FitResult, fault: int, k: int, max_capacity: int) -> bool:
+    """Grow ``result.static``'s overflowed lists (:func:`jsph.rollout._grow`) and, on
+    :data:`FAULT_HORIZON`, ``result.max_steps`` 1.5x, recording the re-allocation; False
+    (with the fault recorded) when the neighbour capacity would pass ``max_capacity``."""
+    grown = rollout._grow(result.static, fault)
+    if grown.capacity > max_capacity:
+        result.faults.append(fault)
+        result.fault_message = (f"iteration {k}: neighbour list overflow with capacity "
+                                f"{result.static.capacity} (hard limit {max_capacity})")
+        return False
+    result.static = grown
+    if fault & FAULT_HORIZON:
+        result.max_steps = int(math.ceil(result.max_steps * 1.5))
+    result.reallocations.append((k, *rollout.allocation(grown), result.max_steps))
+    return True
 
 
 def series(records: dict, name: str, probe_names=()) -> jnp.ndarray:
@@ -338,29 +352,7 @@ def from_config(config, *, progress: bool = True, callback=None) -> Calibration:
         raise ConfigError("calibrate.observables: the scene has no sediment particles "
                           "(sediment.random_fraction too small?)")
     dtype = scene.particles.position.dtype
-    a = scene.geometry.column_width
-    if cal.target == "martin_moyce":
-        times, z_exp = _martin_moyce_points()
-        t_end = config.time.t_end
-        runs = [_sized(scene, scene.params, t_end, "start")]
-        _check_reach(runs[0].series, a, times[-1], t_end)
-
-        def at(records, o):
-            return aligned_front(records, a, times)
-
-        target, scale = {"front": z_exp}, {"front": z_exp}  # relative residuals
-    else:
-        times = np.asarray(sorted(cal.times))
-        t_end = float(times[-1])
-        true = scene.params.replace(**{n: jnp.asarray(v, dtype) for n, v in cal.true.items()})
-        runs = [_sized(scene, true, t_end, "target (calibrate.true)")]  # the fit grows the rest
-
-        def at(records, o):
-            return observe({"time": records["time"], o: series(records, o, scene.probe_names)},
-                           o, times)
-
-        target = {o: np.asarray(at(runs[0].series, o)) for o in cal.observables}
-        scale = {o: float(np.std(v)) or 1.0 for o, v in target.items()}
+    times, t_end, runs, at, target, scale = _target(config, scene)
     static = scene.static.replace(**{name: max(getattr(r.static, name) for r in runs)
                                      for name in rollout.ALLOCATION_FIELDS})
     max_steps = cal.max_steps or int(math.ceil(1.5 * max(r.steps for r in runs))) + 8
@@ -408,6 +400,38 @@ def from_config(config, *, progress: bool = True, callback=None) -> Calibration:
         out.holdout = _holdout(scene, fitted_run)
         out.holdout_initial = _holdout(scene, runs[0])
     return out
+
+
+def _target(config, scene):
+    """What a calibration is scored on: ``(times, t_end, runs, at, target, scale)`` with
+    ``at(records, observable)`` the rollout's values at ``times``, ``runs`` the production
+    runs that size the fit (of the true parameters, or of the start ones for Martin &
+    Moyce), ``target`` and ``scale`` ({observable: values}) the residuals' reference and
+    divisor."""
+    cal = config.calibrate
+    a = scene.geometry.column_width
+    if cal.target == "martin_moyce":
+        times, z_exp = _martin_moyce_points()
+        t_end = config.time.t_end
+        runs = [_sized(scene, scene.params, t_end, "start")]
+        _check_reach(runs[0].series, a, times[-1], t_end)
+
+        def at(records, o):
+            return aligned_front(records, a, times)
+
+        return times, t_end, runs, at, {"front": z_exp}, {"front": z_exp}  # relative residuals
+    times = np.asarray(sorted(cal.times))
+    t_end = float(times[-1])
+    dtype = scene.particles.position.dtype
+    true = scene.params.replace(**{n: jnp.asarray(v, dtype) for n, v in cal.true.items()})
+    runs = [_sized(scene, true, t_end, "target (calibrate.true)")]  # the fit grows the rest
+
+    def at(records, o):
+        return jnp.interp(jnp.asarray(times, records["time"].dtype), records["time"],
+                          series(records, o, scene.probe_names))
+
+    target = {o: np.asarray(at(runs[0].series, o)) for o in cal.observables}
+    return times, t_end, runs, at, target, {o: float(np.std(v)) or 1.0 for o, v in target.items()}
 
 
 def _check_reach(series_, a, T_last, t_end):

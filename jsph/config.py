@@ -664,6 +664,44 @@ def loads(text: str, overrides=()) -> Config:
     return from_dict(apply_overrides(_parse_toml(text, "config"), overrides))
 
 
+def _allowed_text(f: dataclasses.Field) -> str:
+    """The "allowed" column of :func:`reference_markdown` for one field."""
+
+    def number(value) -> str:
+        return "inf" if value is None else f"{value:g}"
+
+    meta, base = f.metadata, field_type(f)
+    params = ", ".join(f"`{k}`" for k in sorted(PARAM_KEYS))
+    if meta.get("shape") == "names":
+        text = ("list of " + ", ".join(f'`"{c}"`' for c in meta["choices"])
+                + ', `"probe:NAME"`')
+    elif meta.get("shape") == "bounds":
+        text = f"`{{name = [lo, hi]}}`, lo < hi, names from {params}"
+    elif meta.get("shape") == "values":
+        text = f"`{{name = value}}`, names from {params}"
+    elif meta.get("shape") == "times":
+        text = "list of times > 0, at most `time.t_end`"
+    elif meta.get("choices"):
+        text = ", ".join(f'`"{c}"`' for c in meta["choices"])
+    elif base == "bool":
+        text = "`true`, `false`"
+    elif meta.get("shape") == "boxes":
+        text = "list of `[x_min, x_max, y_min, y_max]`, min < max, inside the water"
+    elif meta.get("shape") == "point":
+        text = "`[x, y]` inside the tank"
+    elif base == "str":
+        text = "a unique name"
+    elif base == "tuple":
+        text = "list of numbers >= 0"
+    else:
+        lo, hi = meta.get("lo"), meta.get("hi")
+        left = "(" if lo is None or meta.get("lo_open") else "["
+        right = ")" if hi is None or meta.get("hi_open") else "]"
+        kind = "integer" if base == "int" else "number"
+        text = f"{kind} in {left}{'-inf' if lo is None else number(lo)}, {number(hi)}{right}"
+    return text + (", or unset" if meta.get("optional") else "")
+
+
 def reference_markdown() -> str:
     """The configuration reference as Markdown, generated from the fields above.
 
@@ -686,41 +724,6 @@ def reference_markdown() -> str:
         unit = "dx" if match["unit"] == "units of dx" else match["unit"]
         return text, unit
 
-    def number(value) -> str:
-        return "inf" if value is None else f"{value:g}"
-
-    def allowed(f: dataclasses.Field) -> str:
-        meta, base = f.metadata, field_type(f)
-        params = ", ".join(f"`{k}`" for k in sorted(PARAM_KEYS))
-        if meta.get("shape") == "names":
-            text = ("list of " + ", ".join(f'`"{c}"`' for c in meta["choices"])
-                    + ', `"probe:NAME"`')
-        elif meta.get("shape") == "bounds":
-            text = f"`{{name = [lo, hi]}}`, lo < hi, names from {params}"
-        elif meta.get("shape") == "values":
-            text = f"`{{name = value}}`, names from {params}"
-        elif meta.get("shape") == "times":
-            text = "list of times > 0, at most `time.t_end`"
-        elif meta.get("choices"):
-            text = ", ".join(f'`"{c}"`' for c in meta["choices"])
-        elif base == "bool":
-            text = "`true`, `false`"
-        elif meta.get("shape") == "boxes":
-            text = "list of `[x_min, x_max, y_min, y_max]`, min < max, inside the water"
-        elif meta.get("shape") == "point":
-            text = "`[x, y]` inside the tank"
-        elif base == "str":
-            text = "a unique name"
-        elif base == "tuple":
-            text = "list of numbers >= 0"
-        else:
-            lo, hi = meta.get("lo"), meta.get("hi")
-            left = "(" if lo is None or meta.get("lo_open") else "["
-            right = ")" if hi is None or meta.get("hi_open") else "]"
-            kind = "integer" if base == "int" else "number"
-            text = f"{kind} in {left}{'-inf' if lo is None else number(lo)}, {number(hi)}{right}"
-        return text + (", or unset" if meta.get("optional") else "")
-
     def default(f: dataclasses.Field) -> str:
         value = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         if value is None:
@@ -735,7 +738,7 @@ def reference_markdown() -> str:
             kind = {"float": "number", "int": "integer", "str": "string", "bool": "bool",
                     "tuple": "list", "dict": "table"}[field_type(f)]
             text = text.replace("|", "\\|")
-            lines.append(f"| `{section}.{f.name}` | {kind} | {default(f)} | {allowed(f)} "
+            lines.append(f"| `{section}.{f.name}` | {kind} | {default(f)} | {_allowed_text(f)} "
                          f"| {text} | {unit} |")
     lines += [
         "",
