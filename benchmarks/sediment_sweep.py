@@ -4,7 +4,7 @@ Usage:  python benchmarks/sediment_sweep.py [C ...] [--t-end 2.0] [--out docs] [
         python benchmarks/sediment_sweep.py --render    (the table from OUT/sediment_sweep.json)
 
 Runs configs/dam_break_sediment.toml (bottom quarter of the column is sediment) for each c
-(default 1 1.5 2 2.65 4 8) to ``t_end``, all values as one batch (``jsph.sweep``, one CPU
+(default 1 1.5 2 2.65 4 8 20) to ``t_end``, all values as one batch (``jsph.sweep``, one CPU
 device per core), and reports per c: how far it ran and why it stopped,
 the sediment front at 0.2/0.4/0.8 s, its lag behind the c = 1 sediment front (the same
 particles as plain water), the water front, spray, CG iterations and energy. Writes
@@ -75,7 +75,7 @@ def table(runs, meta) -> str:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("c", nargs="*", type=float, default=[1.0, 1.5, 2.0, 2.65, 4.0, 8.0])
+    ap.add_argument("c", nargs="*", type=float, default=[1.0, 1.5, 2.0, 2.65, 4.0, 8.0, 20.0])
     ap.add_argument("--t-end", type=float, default=2.0)
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--doc", default=str(ROOT / "docs" / "validation.md"))

@@ -121,6 +121,23 @@ def test_two_phase_stratified_tank_speed(stratified_run):
     assert rows[f"max |u|/sqrt(gH), t >= {validation.HYDRO_SETTLE_TIME:g} s"]["mean"] < validation.HYDRO_SPEED_TARGET
 
 
+def test_heavy_stratified_tank_at_c_20_stays_at_rest():
+    """The stability map's c = 20 (docs/stability.md). With the plain symmetric form at the
+    phase interface the pair's velocity correction was (1 + c)^2 / 4c = 5.5 times what the PPE
+    solved for: this tank at rest blew up in 30 steps (time step collapsed at t = 0.010 s, P
+    ~ 1e16 Pa). With Hu & Adams' inter-particle pressure (pressure.interface_form) it stays
+    hydrostatic; measured over 0.5 s: pressure L2 0.95 %, displacement 0.16 dx, interface
+    spread 0.08 dx."""
+    scene, final, traj = _run("stratified.toml", ["physics.c=20.0", "time.frame_interval=0.05"],
+                              0.5)
+    assert traj.fault == 0, traj.fault_message
+    rows = {r["quantity"]: r["mean"] for r in
+            run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)}
+    assert rows["pressure L2 rel. error"] < validation.HYDRO_PRESSURE_L2_TARGET_TWO_PHASE
+    assert rows["interface spread / dx"] < validation.HYDRO_INTERFACE_TARGET
+    assert rows["max displacement / dx"] < 0.5
+
+
 @pytest.mark.slow
 @pytest.mark.ci
 def test_inverted_stratification_goes_unstable():

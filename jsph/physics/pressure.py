@@ -61,6 +61,35 @@ def symmetric_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sig
     return jnp.sum(sym[..., None] * pairs.grad_w, axis=1)
 
 
+def interface_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
+    """:func:`symmetric_form` with, for the pairs of unlike phases (``m_b != m_a``), Hu & Adams'
+    (2007, J. Comput. Phys. 227:264) inter-particle pressure
+    ``(1/m_a) sum_b (V_a^2 + V_b^2) Pt_ab grad_a W_ab``, ``Pt_ab = (rho_b P_a + rho_a P_b) /
+    (rho_a + rho_b)``, ``V = 1/sigma``. [M, 2] m/s^2; arguments as :func:`symmetric_form`.
+
+    Why: the PPE couples a pair of unlike phases through the harmonic mean ``2/(rho_a + rho_b)``
+    of ``1/rho`` (:func:`jsph.physics.ppe.pair_weights`). The plain symmetric form corrects
+    the pair's relative velocity with ``1/rho_a + 1/rho_b`` instead, i.e. by
+    ``(1 + c)^2 / (4 c)`` times what the PPE solved for: 1.26 at c = 2.65, 3.0 at c = 10,
+    5.5 at c = 20, and above 2 the correction overshoots each step by more than the error
+    it removes (at c = 20 the dam break and the stratified tank blew up within tens of steps,
+    docs/stability.md). With ``Pt_ab``
+    the pair sees ``2 (P_b - P_a) / (rho_a + rho_b)``, the PPE's own coefficient. Like pairs
+    and walls are as :func:`symmetric_form` (for equal ``sigma`` the two agree)."""
+    p_a, _, sigma_a, sigma_w, p_w = _pair_terms(pairs, pressure, density, mass, wall_jump,
+                                                wall_sigma)
+    m_b, rho_b, p_b = pairs.gather(mass), pairs.gather(density), pairs.gather(pressure)
+    rho_a = density[:, None]
+    sigma_b = rho_b / m_b
+    unlike = m_b != mass[:, None]
+    p_tilde = (rho_b * p_a + rho_a * p_b) / (rho_a + rho_b)
+    moving = jnp.where(unlike, (1.0 / sigma_a**2 + 1.0 / sigma_b**2) * p_tilde,
+                       p_a / sigma_a**2 + p_b / sigma_b**2)
+    sym = (jnp.where(pairs.moving, moving, 0.0)
+           + jnp.where(pairs.wall, p_a / sigma_a**2 + p_w / sigma_w**2, 0.0)) / mass[:, None]
+    return jnp.sum(sym[..., None] * pairs.grad_w, axis=1)
+
+
 def difference_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
     """Difference form ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab`` [M, 2] m/s^2 (Cummins &
     Rudman 1999); arguments as :func:`symmetric_form`."""
@@ -84,7 +113,7 @@ def split_gradient(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
     [M, 2] m/s^2; ``surface`` a :class:`~jsph.physics.surface.FreeSurface`."""
     terms = dict(pressure=pressure, density=density, mass=mass, wall_jump=wall_jump,
                  wall_sigma=wall_sigma)
-    grad_sym = symmetric_form(pairs, **terms)
+    grad_sym = interface_form(pairs, **terms)
     grad_diff = difference_form(pairs, **terms)
     interface = jnp.any(pairs.moving & (pairs.gather(mass) != mass[:, None]), axis=1)
     rows = surface.cut_support | interface | jnp.any(pairs.wall, axis=1)
