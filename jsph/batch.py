@@ -106,24 +106,44 @@ def grid(values: dict) -> list[dict]:
     return [dict(zip(names, combo)) for combo in itertools.product(*(values[n] for n in names))]
 
 
-def member_configs(config: Config, values: dict) -> tuple[list, list]:
-    """``(labels, configs)``: the grid of ``values`` (:func:`grid`) and each member's
-    configuration, ``config`` with ``--set KEY=value`` for its values (each checked as a
-    ``jsph run --set`` would be: :class:`ConfigError` naming the field and its range)."""
-    labels = grid(values)
-    if "kappa" in values and config.solver.kappa_max is None:
+def labels_of(values) -> list[dict]:
+    """The members of a sweep as ``{name: value}`` dicts: the grid of a ``{name: [v1, ...]}``
+    dict (:func:`grid`), or a list of ``{name: value}`` dicts (any set of points, e.g. the
+    lines and planes of a stability map) checked name by name."""
+    if isinstance(values, dict):
+        return grid(values)
+    labels = [dict(label) for label in values]
+    if not labels:
+        raise ConfigError("a sweep needs at least one member")
+    for label in labels:
+        for name in label:
+            if name not in PARAM_KEYS:
+                raise ConfigError(f"sweep parameter {name!r} is not a Params field; allowed: "
+                                  f"{sorted(PARAM_KEYS)}")
+    return labels
+
+
+def member_configs(config: Config, values) -> tuple[list, list]:
+    """``(labels, configs)``: the members of ``values`` (:func:`labels_of`: a grid dict or a
+    list of points) and each member's configuration, ``config`` with ``--set KEY=value`` for
+    its values (each checked as a ``jsph run --set`` would be: :class:`ConfigError` naming
+    the field and its range)."""
+    labels = labels_of(values)
+    kappas = [label["kappa"] for label in labels if "kappa" in label]
+    if kappas and len(set(kappas)) > 1 and config.solver.kappa_max is None:
         raise ConfigError(
-            f"--param kappa: set solver.kappa_max >= {max(values['kappa'])!r} (the largest "
+            f"--param kappa: set solver.kappa_max >= {max(kappas)!r} (the largest "
             "swept kappa) so that every member shares one neighbour list, e.g. "
-            f"--set solver.kappa_max={max(values['kappa'])!r}")
+            f"--set solver.kappa_max={max(kappas)!r}")
     text = config.to_toml()
     configs = [loads_config(text, [f"{PARAM_KEYS[name]}={float(value)!r}"
                                    for name, value in label.items()]) for label in labels]
     return labels, configs
 
 
-def members(config: Config, values: dict):
-    """Scenes for a grid of swept parameters: ``(scene, params, particles, labels)``.
+def members(config: Config, values):
+    """Scenes for a grid (or a list, :func:`labels_of`) of swept parameters:
+    ``(scene, params, particles, labels)``.
 
     Each member is built from its configuration (:func:`member_configs`) exactly as its
     own ``jsph run`` would be: its Params and its start state (masses from c, the

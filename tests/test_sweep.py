@@ -54,6 +54,26 @@ def test_members_equal_their_own_runs_when_one_faults_and_the_lists_grow():
     assert result.completed.tolist() == [True, False, True]
 
 
+def test_members_from_a_list_of_points():
+    """Members as any set of points (a stability map's lines and planes), each as its own
+    ``--set``; a name that is not a Params field, an empty list and several kappas without
+    kappa_max are refused by name."""
+    cfg = config.load(SEDIMENT, SMALL + ["solver.kappa_max=1.5"])
+    points = [{"c": 1.0}, {"c": 4.0, "beta": 0.9}, {"kappa": 1.5, "courant": 0.2}]
+    scene, params, particles, labels = batch.members(cfg, points)
+    assert labels == points
+    np.testing.assert_allclose(np.asarray(params.c), [1.0, 4.0, cfg.physics.c])
+    np.testing.assert_allclose(np.asarray(params.beta), [cfg.physics.beta, 0.9, cfg.physics.beta])
+    np.testing.assert_allclose(np.asarray(params.kappa), [1.3, 1.3, 1.5], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(params.courant), [0.1, 0.1, 0.2], rtol=1e-6)
+    with pytest.raises(config.ConfigError, match="'dx' is not a Params field"):
+        batch.members(cfg, [{"dx": 0.01}])
+    with pytest.raises(config.ConfigError, match="at least one member"):
+        batch.members(cfg, [])
+    with pytest.raises(config.ConfigError, match="kappa_max >= 1.4"):
+        batch.members(config.load(SEDIMENT, SMALL), [{"kappa": 1.2}, {"kappa": 1.4}])
+
+
 def test_sweep_refuses_what_a_batch_cannot_hold():
     cfg = config.load(SEDIMENT, SMALL)
     with pytest.raises(config.ConfigError, match="kappa_max"):
