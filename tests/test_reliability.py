@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -200,6 +201,41 @@ def test_particle_leaving_the_domain_is_a_fault_not_dropped():
     last_good = np.asarray(traj.final.position)
     assert (last_good[:st.n_moving] < st.domain_hi).all() and last_good[i, 0] > x
     assert traj.stopped_by == "fault" and not traj.completed
+
+
+def test_cg_iteration_cap_is_a_fault():
+    """Each detector fires on a case built to trip it (the stability issue): a PPE that needs
+    ~20 iterations at dx = 0.016 m, capped at 3."""
+    scene = _scene("[solver]\ncg_maxiter = 3\n")
+    _, traj = jsph.simulate(scene, t_end=0.01, progress=False, raise_on_fault=False)
+    assert traj.fault & rollout.FAULT_CG and "CG did not converge" in traj.fault_message
+    assert traj.steps == 0 and not traj.completed  # the faulty step is not kept
+
+
+def test_nonfinite_state_inside_the_loop_is_a_fault():
+    """A NaN that appears inside the compiled loop (the start-state check on the host would
+    refuse one at t = 0): the chunk stops at that step with FAULT_NONFINITE, keeps the last
+    finite state and takes no further step."""
+    scene = _scene()
+    st = scene.static
+    p = scene.particles
+    bad = p.replace(velocity=p.velocity.at[5].set(jnp.nan))
+    chunk = jax.jit(rollout.chunk_function(st, 16))
+    from jsph.step import phase_properties
+    bad = phase_properties(bad, scene.params, st.fluid_mass, st.fluid_rest_density)
+    new, _, count, fault = chunk(bad, scene.params, jnp.asarray(0.01, bad.position.dtype))
+    assert int(fault) & rollout.FAULT_NONFINITE, rollout.describe_fault(int(fault))
+    assert int(count) == 0 and float(new.time) == 0.0
+
+
+def test_neighbour_list_past_its_hard_limit_is_a_fault():
+    """The list re-allocates when it overflows (tests/test_dam_break.py) up to
+    ``max_capacity``; a run that would need more stops with the overflow named."""
+    scene = _scene("[solver]\nneighbor_capacity = 8\n")
+    _, traj = jsph.simulate(scene, t_end=0.01, progress=False, raise_on_fault=False,
+                            max_capacity=8)
+    assert traj.fault & rollout.FAULT_OVERFLOW and "overflow" in traj.fault_message
+    assert traj.steps == 0
 
 
 @pytest.mark.parametrize("field, value", [("velocity", math.nan), ("pressure", math.inf),
