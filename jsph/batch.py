@@ -135,6 +135,15 @@ def member_configs(config: Config, values) -> tuple[list, list]:
             f"--param kappa: set solver.kappa_max >= {max(kappas)!r} (the largest "
             "swept kappa) so that every member shares one neighbour list, e.g. "
             f"--set solver.kappa_max={max(kappas)!r}")
+    courants = {label.get("courant", config.time.courant) for label in labels}
+    if len(courants) > 1 and config.solver.skin is None:
+        from .scenes import skin_in_dx
+        need = max(skin_in_dx(dataclasses.replace(
+            config, time=dataclasses.replace(config.time, courant=c))) for c in courants)
+        raise ConfigError(
+            f"--param courant: set solver.skin >= {need:g} (dx; the skin the largest Courant "
+            "number needs) so that every member shares one neighbour list, e.g. "
+            f"--set solver.skin={need:g}")
     text = config.to_toml()
     configs = [loads_config(text, [f"{PARAM_KEYS[name]}={float(value)!r}"
                                    for name, value in label.items()]) for label in labels]

@@ -95,6 +95,9 @@ class SolverConfig:
                                           doc="neighbour slots K (default: estimated)")
     kappa_max: float | None = _spec(None, lo=1.0, hi=2.5, optional=True,
                                     doc="largest kappa the neighbour list supports (default physics.kappa)")
+    skin: float | None = _spec(None, lo=0.1, hi=5.0, optional=True,
+                               doc="Verlet skin of the neighbour list, in dx (default "
+                                   "max(0.5, 2.5 (time.courant + 0.1)))")
     artificial_viscosity: float = _spec(0.1, lo=0.0, hi=10.0,
                                         doc="Monaghan alpha between approaching water pairs")
     sound_speed: float | None = _spec(None, lo=0.0, lo_open=True, optional=True,

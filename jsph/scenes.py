@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import kernels, probes, validation
+from .physics import shifting
 from .config import Config, ConfigError
 from .neighbors import estimate_capacity, pair_counts
 from .state import FLUID, SEDIMENT, WALL, Params, Particles, Static
@@ -114,6 +115,18 @@ def sediment_mask(position, config: Config):
     return mask
 
 
+def skin_in_dx(config: Config) -> float:
+    """The neighbour list's Verlet skin in dx: ``solver.skin``, or by default twice the largest
+    displacement of a step -- advection ``courant dx`` plus the shifting cap -- with a 25 %
+    margin, and at least 0.5: the list is built at r^n and read at r* and r^{n+1}, so the
+    rollout faults (``FAULT_SKIN``) when a particle moves more than half the skin in a step.
+    Courant 0.1 gives 0.5 dx; with a fixed 0.5 dx, Courant 0.2 tripped that check in the
+    first impact (docs/stability.md)."""
+    if config.solver.skin is not None:
+        return float(config.solver.skin)
+    return max(0.5, 2.5 * (config.time.courant + shifting.CAP))
+
+
 def build(config: Config) -> Scene:
     """Build the scene described by ``config`` (see :mod:`jsph.config`)."""
     s, ph, tm, sv = config.scene, config.physics, config.time, config.solver
@@ -138,7 +151,7 @@ def build(config: Config) -> Scene:
                           "(the jsph command does this itself)")
     dtype = jnp.float64 if sv.dtype == "float64" else jnp.float32
     kappa_max = sv.kappa_max if sv.kappa_max is not None else ph.kappa
-    skin = 0.5 * dx
+    skin = skin_in_dx(config) * dx
     cutoff = 2.0 * kappa_max * dx + skin
     capacity = sv.neighbor_capacity or max(16, estimate_capacity(
         position, n_rows=n_moving, cutoff=cutoff, margin=1.5))

@@ -60,6 +60,9 @@ def test_members_from_a_list_of_points():
     kappa_max are refused by name."""
     cfg = config.load(SEDIMENT, SMALL + ["solver.kappa_max=1.5"])
     points = [{"c": 1.0}, {"c": 4.0, "beta": 0.9}, {"kappa": 1.5, "courant": 0.2}]
+    with pytest.raises(config.ConfigError, match=r"solver.skin >= 0.75"):
+        batch.members(cfg, points)  # Courant 0.2 needs a wider skin than 0.1 (scenes.skin_in_dx)
+    cfg = config.load(SEDIMENT, SMALL + ["solver.kappa_max=1.5", "solver.skin=0.75"])
     scene, params, particles, labels = batch.members(cfg, points)
     assert labels == points
     np.testing.assert_allclose(np.asarray(params.c), [1.0, 4.0, cfg.physics.c])

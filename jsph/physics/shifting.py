@@ -14,6 +14,7 @@ from ..pairs import Pairs
 
 TENSILE_R = 0.2
 TENSILE_N = 4
+CAP = 0.1  # the largest shift per step, in dx (the neighbour list's skin counts on it)
 
 
 def concentration_gradient(pairs: Pairs, sigma, dx):
@@ -35,6 +36,6 @@ def shift(pairs: Pairs, *, sigma, velocity, near_surface, coefficient, dt, dx):
     tangential = delta - jnp.sum(delta * normal, axis=1, keepdims=True) * normal
     delta = jnp.where(near_surface[:, None], tangential, delta)
     length = kernels.safe_norm(delta)
-    cap = 0.1 * dx
+    cap = CAP * dx
     scale = jnp.where(length > cap, cap / jnp.where(length > 0, length, 1.0), 1.0)
     return delta * scale[:, None]
