@@ -9,7 +9,9 @@ and the dam break (``configs/dam_break.toml`` at dx = 0.016 m). For n = 1, 5 and
 :func:`jsph.unroll`, the derivative of a scalar of the final state -- the dam break: the mean x
 of the water; the tank at rest: the mean pressure of the water, in kPa (at rest nothing moves
 sideways) -- with respect to ``c``, ``beta``, ``kappa``, ``gravity``, ``nu`` and the initial
-positions (the derivative along a fixed random direction of the moving particles), by
+positions (the derivative along a fixed random direction of the moving particles, taken
+``POSITION_OFFSET`` dx along that direction from the start lattice: the lattice itself is a kink
+of the loss, see below), by
 ``jax.grad`` against central differences with several steps (relative to the value; for the
 positions, in units of dx: every moving particle moved by about that much along its own
 random direction). Float64 with cg_tol 1e-11; and float32 (cg_tol 1e-6) for the dam
@@ -17,6 +19,19 @@ break in hard mode. A row whose finite differences are all below the noise floor
 is reported as zero (both), not as a ratio. Writes the JSON and the block
 ``gradient-checks`` of docs/validation.md; ``tests/test_calibrate.py`` runs it (slow) and
 asserts the float64 rows.
+
+Why the positions are checked off the lattice: scheme ``"jsph"`` counts only compression,
+``min(sigma0 - sigma*, 0)``, on the rows whose support the free surface cuts, and on the start
+lattice the lowest of those rows has a full support, ``sigma* = sigma0`` to round-off: the
+loss has a kink there, whose one-sided derivatives differ, and jax.grad takes one side while a
+central difference averages both (the tank at rest's mean pressure: AD 225.06 against FD
+221.29 after one step, at every difference step). 0.01 dx off the lattice along the random
+direction the kink is passed and jax.jvp of every particle's pressure equals its central
+difference to 1e-7 (relative to the largest). Every leaf is checked from that start state: on
+the lattice the kink also sat inside the differences of c and kappa after 20 steps of the
+dam break (misses of 1e-4-5e-4 that vanish off the lattice). Where the flow itself brings
+a row to the kink within a difference step (the tank at rest's positions after 20 steps,
+a kink within 1e-5 dx), the differences down to 1e-7 reach the smooth side of the V.
 """
 from __future__ import annotations
 
@@ -32,7 +47,8 @@ SCENES = {
                                                 "solver.neighbor_capacity=64"]),
 }
 MODES = {"hard": [], "soft": ['solver.free_surface="soft"']}
-EPS = {"float64": (1e-2, 1e-3, 1e-4, 1e-5), "float32": (1e-1, 3e-2, 1e-2, 3e-3)}
+POSITION_OFFSET = 0.01  # dx: the positions' base point off the start lattice (docstring)
+EPS = {"float64": (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), "float32": (1e-1, 3e-2, 1e-2, 3e-3)}
 #: float64 target of the issue, and float32's own (round-off of a 1e-6 CG and a float32 state)
 TOLERANCE = {"float64": 1e-4, "float32": 5e-2}
 
@@ -77,8 +93,9 @@ def check(scene_name: str, mode: str, dtype: str, steps_list) -> list[dict]:
         f = jax.jit(loss)
         g = jax.jit(jax.grad(lambda p, s: loss(p, s)[0], argnums=(0, 1)))
         zero = jnp.zeros((), scene.particles.position.dtype)
-        value, fault = f(scene.params, zero)
-        grads, grad_s = g(scene.params, zero)
+        s0 = zero + POSITION_OFFSET * dx  # every check starts off the lattice (docstring)
+        value, fault = f(scene.params, s0)
+        grads, grad_s = g(scene.params, s0)
         start_fault = int(fault)
         for leaf in LEAVES:
             fault = start_fault
@@ -88,11 +105,11 @@ def check(scene_name: str, mode: str, dtype: str, steps_list) -> list[dict]:
             for eps in EPS[dtype]:
                 h = eps * base
                 if leaf == "positions":
-                    hi, f1 = f(scene.params, zero + h)
-                    lo, f2 = f(scene.params, zero - h)
+                    hi, f1 = f(scene.params, s0 + h)
+                    lo, f2 = f(scene.params, s0 - h)
                 else:
-                    hi, f1 = f(scene.params.replace(**{leaf: base + h}), zero)
-                    lo, f2 = f(scene.params.replace(**{leaf: base - h}), zero)
+                    hi, f1 = f(scene.params.replace(**{leaf: base + h}), s0)
+                    lo, f2 = f(scene.params.replace(**{leaf: base - h}), s0)
                 fault |= int(f1) | int(f2)
                 fds[eps] = (float(hi) - float(lo)) / (2 * h)
             # the loss's noise (round-off, or the CG tolerance where larger), carried into a
@@ -152,7 +169,9 @@ def block(result: dict) -> str:
                   f"the value, for the positions in dx), after n steps of `jsph.unroll` from the "
                   f"start state, with a c = 2.65 sediment layer at the bed. Dam break (dx = 0.016 m): "
                   f"the mean x of the water; tank at rest: its mean pressure. `positions`: every "
-                  f"moving particle moved by the step along its own fixed random direction. "
+                  f"moving particle moved by the step along its own fixed random direction, "
+                  f"from {POSITION_OFFSET:g} dx off the start lattice (the lattice is a kink of the "
+                  f"compression-only density error: docstring). "
                   f"\"0 (both)\": AD and every "
                   f"FD below the loss's noise (round-off or CG tolerance). Tolerances: {tol}. Written by "
                   f"`benchmarks/gradient_checks.py` (`docs/gradient_checks.json`).", ""]

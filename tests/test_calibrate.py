@@ -220,24 +220,15 @@ def _checked(scene_name, mode):
 
 
 _KNOWN = {  # (scene, mode, leaf): why AD and FD differ by more than 1e-4 today
-    "positions": "on the tank at rest the derivative in the initial positions misses a term "
-                 "(1e-1 after one step while the differences converge; both modes; not the "
-                 "shifting): open",
     "beta": "the masks derived from the soft indicator are still hard 0.5 thresholds "
             "(frozen-mask derivative); on the dam break its derivative is below the noise",
-    "c/kappa": "after 20 steps of the dam break a frozen mask (free surface or wall guard) "
-               "switches inside the difference step",
 }
 
 
 def _gradient_case(scene_name, mode, leaf):
     reason = None
-    if leaf == "positions" and scene_name == "tank at rest":
-        reason = _KNOWN["positions"]
-    elif leaf == "beta" and mode == "soft" and scene_name == "tank at rest":
+    if leaf == "beta" and mode == "soft" and scene_name == "tank at rest":
         reason = _KNOWN["beta"]
-    elif leaf in ("c", "kappa") and scene_name == "dam break":
-        reason = _KNOWN["c/kappa"]
     marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
     return pytest.param(scene_name, mode, leaf, marks=marks, id=f"{scene_name}-{mode}-{leaf}")
 
