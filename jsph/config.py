@@ -88,6 +88,8 @@ class SolverConfig:
         doc="density relaxation time of the mixed source, s (default 1.5 dx / sqrt(2 g H))")
     free_surface: str = _spec("hard", choices=FREE_SURFACE_MODES,
                               doc="free-surface indicator: hard threshold or soft sigmoid")
+    soft_width: float = _spec(0.01, lo=0.0, hi=0.2, lo_open=True,
+                              doc="width k of the soft indicator, in sigma0 (soft mode)")
     cg_tol: float = _spec(1.0e-6, lo=0.0, hi=0.1, lo_open=True, doc="CG relative tolerance")
     cg_maxiter: int = _spec(2000, lo=1, hi=100000, doc="CG iteration cap")
     dtype: str = _spec("float32", choices=DTYPES, doc="floating-point precision")

@@ -168,7 +168,7 @@ def build(config: Config) -> Scene:
                    s.wall_height + (layers * dx if s.lid else 0.0) + margin),
         tank=tank,
         cg_tol=sv.cg_tol, cg_maxiter=sv.cg_maxiter, scheme=sv.scheme, source=sv.source,
-        free_surface=sv.free_surface, dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx,
+        free_surface=sv.free_surface, soft_width=sv.soft_width, dtype=sv.dtype, fluid_mass=ph.rho0 * dx * dx,
         fluid_rest_density=ph.rho0, probes=probes.from_config(config))
     params = Params(
         c=ph.c, beta=ph.beta, kappa=ph.kappa, nu=ph.nu, gravity=ph.gravity,

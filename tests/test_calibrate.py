@@ -198,13 +198,16 @@ def test_aligned_front_crosses_the_origin_at_the_experiments_time():
     assert float(dZ) == pytest.approx(float(expected), rel=1e-4)
 
 
-def _gradient_checks():
+def _benchmark(name):
     import importlib.util
-    spec = importlib.util.spec_from_file_location("gradient_checks",
-                                                  ROOT / "benchmarks" / "gradient_checks.py")
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _gradient_checks():
+    return _benchmark("gradient_checks")
 
 
 _CHECKS = {}
@@ -249,3 +252,13 @@ def test_gradient_checks_of_every_leaf(scene_name, mode, leaf):
         assert all(r["status"] == "zero (both)" for r in rows)
     if leaf in ("c", "kappa", "gravity"):
         assert all(r["status"] == "ok" for r in rows)  # resolved, not zero
+
+
+@pytest.mark.slow
+def test_soft_and_hard_free_surface_fronts_agree_to_one_second():
+    """The calibration issue's condition on soft mode: the dam break's front within 1 % of the
+    hard mode's to t = 1 s (benchmarks/soft_surface.py; measured 0.46 % at 0.22 s)."""
+    soft_surface = _benchmark("soft_surface")
+    r = soft_surface.compare(1.0)
+    assert r["faults"] == {"hard": 0, "soft": 0}
+    assert r["max_rel"] <= soft_surface.TARGET, r["max_rel"]

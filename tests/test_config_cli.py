@@ -25,6 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
     ("[solver]\nsource = \"magic\"", "solver.source"),
     ("[scene]\ncolumn_width = 1.0\ntank_width = 0.5", "scene.column_width"),
     ("[solver]\nkappa_max = 1.1", "solver.kappa_max"),
+    ("[solver]\nsoft_width = 0.0", "solver.soft_width"),
+    ("[solver]\nskin = 0.05", "solver.skin"),
     ("[scene]\nwall_layers = 2", "scene.wall_layers"),
     ("[physics\nbeta = 0.9", "malformed TOML"),
 ])

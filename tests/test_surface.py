@@ -125,6 +125,18 @@ def test_soft_indicator_matches_hard_on_lattice(kappa):
     assert np.all(soft[j == TOP] > 0.99) and np.all(soft[j < TOP] < 0.05)
 
 
+def test_soft_width_is_the_configured_one():
+    """``solver.soft_width`` reaches the step: a wider sigmoid is less sure of the top row
+    and puts more weight on the row below (the lattice of ``block``)."""
+    assert scenes.build(config.loads('[solver]\nfree_surface = "soft"\nsoft_width = 0.05\n'
+                                     '[scene]\ndx = 0.016')).static.soft_width == 0.05
+    pairs, sigma, sigma0, interior, i, j, m = block(1.3)
+    narrow, wide = (np.asarray(surface.indicator(sigma, sigma0, BETA, mode="soft", width=w))
+                    for w in (0.01, 0.05))
+    assert np.all(wide[j == TOP] < narrow[j == TOP]) and np.all(wide[j == TOP - 1] >
+                                                                 narrow[j == TOP - 1])
+
+
 @pytest.mark.parametrize("kappa", [1.2, 1.3])
 def test_two_phase_block_no_interface_flags(kappa):
     """Sediment (c = 2.65) in the bottom half: the number density is phase-blind, so the
