@@ -290,3 +290,71 @@ def calibration_figure(report: dict, path):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+#: stability-map categories: (label, colour, fault bits of jsph.rollout that map to it)
+STABILITY_CATEGORIES = (("completed", "#4caf50", 0), ("NaN/Inf", "#d32f2f", 4),
+                        ("left the domain", "#f57c00", 2), ("CG cap", "#7b1fa2", 8),
+                        ("skin", "#1976d2", 16), ("dt collapse", "#fbc02d", 32),
+                        ("list overflow", "#795548", 1 | 128))
+
+
+def _stability_category(run: dict) -> int:
+    if run["completed"]:
+        return 0
+    for i, (_, _, bits) in enumerate(STABILITY_CATEGORIES[1:], start=1):
+        if run["fault"] & bits:
+            return i
+    return len(STABILITY_CATEGORIES) - 1
+
+
+def stability_figure(data: dict, planes, path, *, fixed_dx=None, title=None):
+    """The stability map (``benchmarks/stability.py``): one panel per scheme and plane
+    ``(x, y)`` of ``data["axes"]``, each cell one run (the other parameters at
+    ``data["default"]``, dx at ``fixed_dx`` or the default unless it is an axis), coloured by
+    its status, failed cells labelled with the time the run stopped (s); blank: no run."""
+    plt = _plt()
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+    axes_values, default = data["axes"], data["default"]
+    schemes = sorted({r["scheme"] for r in data["runs"]}, key=lambda s: s != "jsph")
+    cmap = ListedColormap([c for _, c, _ in STABILITY_CATEGORIES])
+    fig, axes = plt.subplots(len(schemes), len(planes), squeeze=False, constrained_layout=True,
+                             figsize=(3.1 * len(planes), 2.9 * len(schemes) + 0.6))
+
+    def value(run, name):
+        return run["dx"] if name == "dx" else run["params"][name]
+
+    for row, scheme in enumerate(schemes):
+        for col, (x, y) in enumerate(planes):
+            ax = axes[row, col]
+            xs, ys = axes_values[x], axes_values[y]
+            grid = np.full((len(ys), len(xs)), np.nan)
+            dx = fixed_dx if fixed_dx is not None else default["dx"]
+            fixed = {k: v for k, v in default.items() if k not in (x, y)}
+            if "dx" not in (x, y):
+                fixed["dx"] = dx
+            for r in data["runs"]:
+                if r["scheme"] != scheme or any(
+                        not np.isclose(value(r, k), v) for k, v in fixed.items()):
+                    continue
+                i, j = ys.index(value(r, y)), xs.index(value(r, x))
+                grid[i, j] = _stability_category(r)
+                if not r["completed"]:
+                    ax.text(j, i, f"{r['t_reached']:.2g}", ha="center", va="center", fontsize=7)
+            ax.imshow(grid, cmap=cmap, vmin=-0.5, vmax=len(STABILITY_CATEGORIES) - 0.5,
+                      origin="lower", aspect="auto")
+            ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=7)
+            ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=7)
+            ax.set_xlabel(x, fontsize=8)
+            ax.set_ylabel(y, fontsize=8)
+            j0, i0 = xs.index(default[x]), ys.index(default[y])
+            ax.plot(j0, i0, marker="s", mfc="none", mec="k", ms=14)
+            ax.set_title(f"{scheme}: {y} x {x}", fontsize=8)
+    fig.legend(handles=[Patch(color=c, label=n) for n, c, _ in STABILITY_CATEGORIES],
+               loc="outside lower center", ncol=len(STABILITY_CATEGORIES), fontsize=7)
+    if title:
+        fig.suptitle(title + " (cell text: time of the fault, s; box: the default)", fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

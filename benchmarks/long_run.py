@@ -1,0 +1,290 @@
+"""The long run: the dam break (configs/dam_break.toml) to t = 10 s, and what is left of it.
+
+Usage:  python benchmarks/long_run.py [--t-end 10] [--set KEY=VALUE ...] [--json docs/long_run.json]
+                                      [--doc docs/stability.md] [--render]
+
+Runs the default dam break to ``--t-end`` (frames every 0.05 s) and measures, against the
+targets of the stability issue (:data:`TARGETS`):
+
+* faults: none;
+* energy injection: the total energy E = kinetic + potential (over the bed) never rises above
+  its running minimum by more than 1e-3 E0 (``energy_rise_max``, with its time);
+* volume: |V/V0 - 1| within 1 % after the first second (``volume_error_after_1s``);
+* clustering: the closest pair of water particles, per frame, >= 0.4 dx (``closest_pair``,
+  with the time and height of the worst pair);
+* the sloshing that remains: the energy above still water ``E - E_rest`` (``E_rest`` the
+  potential energy of the same water at rest as a flat layer, measured on the start lattice
+  laid flat) as a fraction of the released energy ``E0 - E_rest`` at 2, 5 and 10 s, its decay
+  rate (a straight fit of ``log(E - E_rest)`` over t >= 3 s) against the viscous decay of the
+  tank's first sloshing mode (wavenumber ``k = pi / L``, depth ``d`` of the still layer):
+  ``4 nu k^2`` in energy from the bulk viscosity ``nu``, the same with the artificial viscosity's
+  ``nu + alpha c_s h / 8`` (an upper bound: it acts only between approaching pairs), and
+  ``2 k sqrt(nu omega / 2) / sinh(2 k d)`` from a no-slip bed's boundary layer.
+
+It also runs the first ``ATTRIBUTION_T_END`` s with and without shifting (where the energy rise
+at the impact comes from) and counts the close pairs at the worst and the last frame (how many
+are two free-surface particles at P = 0, side by side). Writes ``docs/long_run.json``,
+``docs/long_run.png`` and the blocks ``long-run`` and ``long-run-diagnosis`` of
+docs/stability.md (``--render`` rewrites the figure and the blocks from the JSON).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "dam_break.toml"
+TARGETS = {"energy_rise_max": 1e-3, "volume_error_after_1s": 0.01, "closest_pair_min": 0.4}
+REPORT_TIMES = (2.0, 5.0, 10.0)
+FIT_FROM = 3.0
+ATTRIBUTION_T_END = 0.6
+
+
+def closest_pairs(positions: np.ndarray, dx: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: the smallest distance between two moving particles in dx, and the mean
+    height of that pair (m). ``positions`` [F, M, 2]."""
+    dmin, height = [], []
+    iu = np.triu_indices(positions.shape[1], 1)
+    for r in positions:
+        d = np.linalg.norm(r[:, None, :] - r[None, :, :], axis=-1)[iu]
+        k = int(np.argmin(d))
+        dmin.append(d[k] / dx)
+        height.append(0.5 * (r[iu[0][k], 1] + r[iu[1][k], 1]))
+    return np.asarray(dmin), np.asarray(height)
+
+
+def close_pairs(position: np.ndarray, pressure: np.ndarray, dx: float, below=0.3) -> dict:
+    """The pairs of moving particles closer than ``below`` dx in one frame: how many, how many
+    of them are two particles at P = 0 (the free surface's Dirichlet rows in hard mode), and
+    how many lie along the horizontal (|cos| of the pair's direction > 0.9)."""
+    d = np.linalg.norm(position[:, None] - position[None], axis=-1)
+    a, b = np.nonzero(np.triu(d < below * dx, 1))
+    direction = (position[b] - position[a]) / d[a, b][:, None]
+    return dict(n=int(len(a)), both_at_zero_pressure=int(np.sum((pressure[a] == 0)
+                                                                  & (pressure[b] == 0))),
+                horizontal=int(np.sum(np.abs(direction[:, 0]) > 0.9)),
+                heights_m=[float(0.5 * (position[i, 1] + position[j, 1])) for i, j in zip(a, b)])
+
+
+def energy_attribution(t_end: float, overrides: list[str]) -> list[dict]:
+    """The first impact with and without shifting: the largest rise of the total energy above
+    its running minimum (E0) and when, and E/E0 at the end."""
+    import jsph
+    from jsph import config, scenes
+    out = []
+    for extra in ([], ["solver.shifting=0.0"]):
+        cfg = config.load(CONFIG, [f"time.t_end={t_end!r}", "time.frame_interval=0.05",
+                                   "output.snapshot_times=[]", *overrides, *extra])
+        _, traj = jsph.simulate(scenes.build(cfg), progress=False, raise_on_fault=False)
+        s = traj.series
+        e = np.asarray(s["kinetic_energy"], float) + np.asarray(s["potential_energy"], float)
+        rise = e - np.minimum.accumulate(e)
+        k = int(np.argmax(rise))
+        out.append(dict(shifting=cfg.solver.shifting, rise=float(rise[k] / e[0]),
+                        rise_time_s=float(s["time"][k]), end=float(e[-1] / e[0])))
+    return out
+
+
+def sloshing_rates(cfg, scene) -> dict:
+    """Viscous energy-decay rates (1/s) of the first sloshing mode of the still layer."""
+    st = scene.static
+    width = float(cfg.scene.tank_width)
+    depth = st.n_moving * st.dx**2 / width
+    g = float(scene.params.gravity)
+    k = math.pi / width
+    omega = math.sqrt(g * k * math.tanh(k * depth))
+    nu = float(scene.params.nu)
+    h = float(scene.params.kappa) * st.dx
+    nu_av = float(scene.params.art_visc) * float(scene.params.sound_speed) * h / 8.0
+    return dict(depth_m=depth, k=k, omega=omega, period_s=2 * math.pi / omega,
+                bulk_nu=4 * nu * k**2, bulk_nu_av=4 * (nu + nu_av) * k**2, nu_av=nu_av,
+                bed_layer_nu=2 * k * math.sqrt(nu * omega / 2) / math.sinh(2 * k * depth))
+
+
+def measure(t_end: float, overrides: list[str]) -> dict:
+    import jsph
+    from jsph import config, scenes
+    cfg = config.load(CONFIG, [f"time.t_end={t_end!r}", "time.frame_interval=0.05",
+                               "output.snapshot_times=[]", *overrides])
+    scene = scenes.build(cfg)
+    clock = time.perf_counter()
+    _, traj = jsph.simulate(scene, progress=True, raise_on_fault=False)
+    wall = time.perf_counter() - clock
+    st = scene.static
+    s = traj.series
+    t = np.asarray(s["time"])
+    e = np.asarray(s["kinetic_energy"], float) + np.asarray(s["potential_energy"], float)
+    frames = traj.stacked_frames()
+    p0 = np.asarray(frames["position"][0][:st.n_moving], float)
+    mass = np.asarray(scene.particles.mass[:st.n_moving], float)
+    g = float(scene.params.gravity)
+    # E0 over the bed (y = 0 at the bed surface: the potential energy as the series has it)
+    e0 = float(e[0])
+    rest = sloshing_rates(cfg, scene)
+    # the same particles laid flat over the whole tank: rows of the start lattice spacing
+    per_row = int(round(cfg.scene.tank_width / st.dx))
+    rows = np.arange(st.n_moving) // per_row
+    y_rest = p0[:, 1].min() + rows * st.dx
+    e_rest = float(np.sum(mass * g * y_rest))
+    rise = e - np.minimum.accumulate(e)
+    k_rise = int(np.argmax(rise))
+    vol = np.asarray(s["volume"], float) / float(s["volume"][0]) - 1.0
+    late = t >= 1.0
+    ft = np.asarray(frames["t"])
+    dmin, height = closest_pairs(np.asarray(frames["position"][:, :st.n_moving], float), st.dx)
+    above = (e - e_rest) / (e0 - e_rest)
+    fit = (t >= FIT_FROM) & (e - e_rest > 0)
+    rate = float(-np.polyfit(t[fit], np.log(e[fit] - e_rest), 1)[0]) if fit.sum() > 10 else None
+    worst = int(np.argmin(dmin))
+    pressures = np.asarray(frames["pressure"][:, :st.n_moving], float)
+    positions = np.asarray(frames["position"][:, :st.n_moving], float)
+    stride = max(1, len(t) // 2000)
+    return dict(
+        config=str(CONFIG.relative_to(ROOT)), overrides=overrides, t_end=t_end, dx=st.dx,
+        n_moving=st.n_moving, status="completed" if traj.completed and traj.fault == 0 else
+        (traj.fault_message or "stopped"), t_reached=float(traj.final.time), steps=traj.steps,
+        wall_time_s=wall, e0_J=e0, e_rest_J=e_rest,
+        energy_rise_max=float(rise[k_rise] / e0), energy_rise_time_s=float(t[k_rise]),
+        volume_error_after_1s=float(np.max(np.abs(vol[late]))) if late.any() else None,
+        volume_error_max=float(np.max(np.abs(vol))),
+        closest_pair_min=float(dmin[worst]), closest_pair_time_s=float(ft[worst]),
+        closest_pair_height_m=float(height[worst]),
+        closest_pair_at={f"{tr:g}": float(np.interp(tr, ft, dmin)) for tr in (1, 2, 3, 5, 9, 10)
+                         if tr <= ft[-1]},
+        sloshing_fraction={f"{tr:g}": float(np.interp(tr, t, above)) for tr in REPORT_TIMES
+                           if tr <= t[-1]},
+        sloshing_decay_rate=rate, viscous=rest,
+        close_pairs_worst=close_pairs(positions[worst], pressures[worst], st.dx),
+        close_pairs_end=close_pairs(positions[-1], pressures[-1], st.dx),
+        attribution=energy_attribution(ATTRIBUTION_T_END, overrides),
+        curves=dict(t=t[::stride], energy_above_rest=above[::stride], volume=vol[::stride],
+                    frame_t=ft, closest_pair=dmin))
+
+
+def verdicts(r: dict) -> dict:
+    """Each target: (measured, target, met)."""
+    out = {"no fault": (r["status"], "completed", r["status"] == "completed")}
+    for key, target in TARGETS.items():
+        v = r[key]
+        met = v is not None and (v >= target if key == "closest_pair_min" else v <= target)
+        out[key] = (v, target, met)
+    return out
+
+
+def _pct(v) -> str:
+    return "n/a (t_end < 1 s)" if v is None else f"{v:.2%}"
+
+
+def block(r: dict) -> str:
+    v = verdicts(r)
+    vis = r["viscous"]
+    lines = [f"`python benchmarks/long_run.py`: `{r['config']}` to t = {r['t_end']:g} s "
+             f"(dx = {r['dx']:g} m, {r['n_moving']} water particles): {r['status']} at "
+             f"t = {r['t_reached']:.3f} s after {r['steps']} steps.", "",
+             "| target | measured | required | met |", "|---|---|---|---|",
+             f"| no fault | {r['status']} | completed | {'yes' if v['no fault'][2] else 'no'} |",
+             f"| energy rise above its running minimum (E0) | {r['energy_rise_max']:.2e} at "
+             f"t = {r['energy_rise_time_s']:.2f} s | <= {TARGETS['energy_rise_max']:g} | "
+             f"{'yes' if v['energy_rise_max'][2] else 'no'} |",
+             f"| volume error after 1 s | {_pct(r['volume_error_after_1s'])} | <= "
+             f"{TARGETS['volume_error_after_1s']:.0%} | "
+             f"{'yes' if v['volume_error_after_1s'][2] else 'no'} |",
+             f"| closest pair (dx) | {r['closest_pair_min']:.2f} at t = "
+             f"{r['closest_pair_time_s']:.2f} s, y = {r['closest_pair_height_m']:.3f} m | >= "
+             f"{TARGETS['closest_pair_min']:g} | {'yes' if v['closest_pair_min'][2] else 'no'} |",
+             "", "Closest pair (dx) at " + ", ".join(
+                 f"{k} s: {x:.2f}" for k, x in r["closest_pair_at"].items()) + ".", "",
+             "Energy above still water, as a fraction of the released energy: " + ", ".join(
+                 f"{k} s: {x:.2%}" for k, x in r["sloshing_fraction"].items()) + "."]
+    if r["sloshing_decay_rate"] is not None:
+        lines += ["", f"It decays at {r['sloshing_decay_rate']:.3f} 1/s in energy (straight fit "
+                  f"of log(E - E_rest) over t >= {FIT_FROM:g} s). The tank's first sloshing "
+                  f"mode (still depth {vis['depth_m']:.3f} m, period {vis['period_s']:.2f} s) "
+                  f"decays at {vis['bulk_nu']:.1e} 1/s from the bulk viscosity, "
+                  f"{vis['bed_layer_nu']:.1e} 1/s from a no-slip bed's boundary layer, and at "
+                  f"most {vis['bulk_nu_av']:.3f} 1/s with the artificial viscosity "
+                  f"(nu_av = {vis['nu_av']:.1e} m^2/s) acting everywhere: the measured rate is "
+                  f"{r['sloshing_decay_rate'] / vis['bed_layer_nu']:.0f} times the bed layer's "
+                  f"and {r['sloshing_decay_rate'] / vis['bulk_nu_av']:.0%} of that bound, so "
+                  "the sloshing is damped by the artificial viscosity, not by the water's."]
+    return "\n".join(lines) + "\n"
+
+
+def diagnosis(r: dict) -> str:
+    """The block ``long-run-diagnosis``: where the energy rise and the clustering come from."""
+    on, off = r["attribution"]
+    w, e = r["close_pairs_worst"], r["close_pairs_end"]
+    return "\n".join([
+        f"* Energy: to t = {ATTRIBUTION_T_END:g} s, with shifting (A = {on['shifting']:g}) the "
+        f"largest rise above the running minimum is {on['rise']:.2e} E0 at t = "
+        f"{on['rise_time_s']:.2f} s (E = {on['end']:.4f} E0 at the end); with shifting off "
+        f"it is {off['rise']:.2e} E0 at t = {off['rise_time_s']:.2f} s (E = {off['end']:.4f} "
+        "E0). Shifting displaces particles at fixed velocity, so a net upward displacement "
+        "is potential energy that no force paid for; the rise at the impact goes with it. "
+        "The rise that remains without shifting is a different one (see its time), not "
+        "attributed here.",
+        f"* Clustering: at the closest frame (t = {r['closest_pair_time_s']:.2f} s) "
+        f"{w['n']} pairs are closer than 0.3 dx, {w['both_at_zero_pressure']} of them two "
+        f"particles at P = 0 and {w['horizontal']} along the horizontal; at t = "
+        f"{r['t_reached']:.2f} s {e['n']} pairs, {e['both_at_zero_pressure']} at P = 0, "
+        f"{e['horizontal']} horizontal. They are free-surface particles side by side: the "
+        "Dirichlet P = 0 gives two of them no mutual repulsion, the shifting that would part "
+        "them scales with the speed (which the sloshing's decay takes away) and the kernel "
+        "gradient that drives it vanishes as a pair closes.",
+        "* Not fixed here: the surface's Dirichlet value taken at the physical surface half a "
+        "spacing above the surface particles (the validation issue; it would give surface "
+        "pairs a repulsion) and a shifting that does no work against gravity are the changes "
+        "these point to; both change every validated number and are left for that issue."]) + "\n"
+
+
+def figure(r: dict, path: Path):
+    from jsph.plotting import _plt
+    plt = _plt()
+    c = r["curves"]
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.2), constrained_layout=True)
+    t = np.asarray(c["t"])
+    above = np.asarray(c["energy_above_rest"], float)
+    ax[0].semilogy(t, np.where(above > 0, above, np.nan), lw=0.8, label="jsph")
+    if r["sloshing_decay_rate"] is not None:
+        t0 = FIT_FROM
+        a0 = float(np.interp(t0, t, above))
+        for key, label in (("bulk_nu_av", "viscous, nu + nu_av"), ("bed_layer_nu", "no-slip bed")):
+            ax[0].semilogy(t[t >= t0], a0 * np.exp(-r["viscous"][key] * (t[t >= t0] - t0)), "--",
+                           lw=0.8, label=label)
+    ax[0].set(xlabel="t (s)", ylabel="(E - E_rest) / (E0 - E_rest)")
+    ax[0].legend(fontsize=7)
+    ax[1].plot(t, 100 * np.asarray(c["volume"], float), lw=0.8)
+    ax[1].set(xlabel="t (s)", ylabel="V/V0 - 1 (%)")
+    ax[2].plot(c["frame_t"], c["closest_pair"], lw=0.8)
+    ax[2].axhline(TARGETS["closest_pair_min"], color="k", ls=":", lw=0.8)
+    ax[2].set(xlabel="t (s)", ylabel="closest pair (dx)")
+    fig.suptitle(f"dam break to {r['t_end']:g} s", fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--t-end", type=float, default=10.0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--json", default=str(ROOT / "docs" / "long_run.json"))
+    ap.add_argument("--doc", default=str(ROOT / "docs" / "stability.md"))
+    ap.add_argument("--render", action="store_true")
+    args = ap.parse_args(argv)
+    from jsph.io import refresh_block
+    json_path = Path(args.json)
+    text = refresh_block(json_path, args.doc, "long-run", block,
+                         None if args.render else lambda: measure(args.t_end, args.set))
+    text += "\n\n" + refresh_block(json_path, args.doc, "long-run-diagnosis", diagnosis)
+    figure(json.loads(json_path.read_text()), json_path.with_suffix(".png"))
+    print(text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,364 @@
+"""Stability map: where the dam break holds and how it fails (c, Courant, beta, kappa, dx, scheme).
+
+Usage:  python benchmarks/stability.py [--t-end 2.0] [--json docs/stability_map.json]
+                                       [--only-dx 0.016 ...] [--resume] [--render]
+
+The scene is the sediment dam break (configs/dam_break_sediment.toml: the bottom quarter of the
+column is sediment of density ratio c; c = 1 is plain water) with every run's neighbour list
+allocated for ``solver.kappa_max = 1.5`` (the largest kappa on the map), so the members of one
+batch share their shapes. The points (:func:`plan`) are not the full product of the axes
+(:data:`AXES`): for each scheme (``solver.scheme``, every other setting as the default)
+
+* at the default spacing dx = 0.008 m, the planes a user needs, c x Courant and beta x kappa
+  (their union holds every one-factor line through the default in c, Courant, beta, kappa);
+* dx x Courant at dx in {0.016, 0.008, 0.004} (the dx line);
+* at dx = 0.016 m, the coarse map: all six planes of (c, Courant, beta, kappa) through the
+  default.
+
+Every run goes to ``--t-end`` (2 s) or its first fault. Runs that share a shape (scheme, dx and
+the Courant number, which sets the list's skin) run as one batch (``jsph.sweep``, one
+CPU device per core); a member's fault stops only that member. Each run's record (:func:`record`)
+keeps its ``params``, ``scheme``, ``dx``, ``status`` ("completed" or the fault's name),
+``t_reached`` and its numbers: the peak spray fraction, the energy rise above its running
+minimum (in E0, the initial total energy over the bed), the volume error, CG iterations,
+steps. Writes ``docs/stability_map.json`` (after every batch: ``--resume`` skips the batches
+already there), the figures ``docs/stability_map.png`` (the user planes) and
+``docs/stability_map_coarse.png`` (the coarse map), the block ``stability-map`` of README.md
+(the plain-words summary of the safe region, repeated in docs/stability.md) and the block
+``stability-runs`` of docs/stability.md. ``--render`` redraws the figures and the blocks from
+the JSON.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "dam_break_sediment.toml"
+#: the map's axes (Params fields except dx, which sets the shapes)
+AXES = {"c": [1.0, 2.65, 5.0, 10.0, 20.0], "courant": [0.05, 0.1, 0.2, 0.4],
+        "beta": [0.8, 0.9, 0.95, 0.99], "kappa": [1.2, 1.3, 1.5], "dx": [0.016, 0.008, 0.004]}
+DEFAULT = {"c": 2.65, "courant": 0.1, "beta": 0.95, "kappa": 1.3, "dx": 0.008}
+SCHEMES = ("jsph", "seed")
+KAPPA_MAX = 1.5
+USER_PLANES = (("c", "courant"), ("beta", "kappa"), ("dx", "courant"))
+COARSE_DX = 0.016
+#: the region a user would choose (the stability issue's neighbourhood of the default)
+USER_REGION = {"c": (1.0, 2.65), "courant": (0.05, 0.2), "beta": (0.9, 0.97), "kappa": (1.2, 1.5)}
+PARAMS = ("c", "courant", "beta", "kappa")
+
+
+def _plane(x: str, y: str, **fixed) -> list[dict]:
+    point = {**DEFAULT, **fixed}
+    return [{**point, x: vx, y: vy} for vx, vy in itertools.product(AXES[x], AXES[y])]
+
+
+def plan() -> list[dict]:
+    """Every run of the map: ``{scheme, dx, c, courant, beta, kappa}``, without repeats."""
+    points = []
+    for x, y in USER_PLANES:
+        points += _plane(x, y)
+    for x, y in itertools.combinations(PARAMS, 2):
+        points += _plane(x, y, dx=COARSE_DX)
+    unique = sorted({tuple(p[k] for k in ("dx", *PARAMS)) for p in points})
+    return [dict(scheme=s, **dict(zip(("dx", *PARAMS), u))) for s in SCHEMES for u in unique]
+
+
+def batches(runs: list[dict]) -> list[tuple]:
+    """``((scheme, dx, courant), [run, ...])``: runs that share a shape -- the neighbour list's
+    skin follows the Courant number (:func:`jsph.scenes.skin_in_dx`) -- and so a similar
+    number of steps."""
+    groups = {}
+    for r in runs:
+        groups.setdefault((r["scheme"], r["dx"], r["courant"]), []).append(r)
+    return sorted(groups.items(), key=lambda kv: (-kv[0][1], kv[0][0], kv[0][2]))
+
+
+def _key(r) -> tuple:
+    return (r["scheme"], r["dx"], *(r["params"][k] if "params" in r else r[k] for k in PARAMS))
+
+
+def status_of(fault: int) -> str:
+    """"completed", or the names of the fault bits (:data:`jsph.rollout.FAULT_NAMES`)."""
+    from jsph import rollout
+    return "completed" if fault == 0 else rollout.describe_fault(int(fault))
+
+
+def record(run: dict, traj, t_end: float) -> dict:
+    """The map's entry for one member's trajectory."""
+    s = traj.series
+    t = np.asarray(s["time"])
+    e = np.asarray(s["kinetic_energy"]) + np.asarray(s["potential_energy"])
+    rise = e - np.minimum.accumulate(e)
+    vol = np.asarray(s["volume"]) / float(s["volume"][0]) - 1.0
+    late = t >= 1.0
+    fault = 0 if traj.completed and traj.fault == 0 else int(traj.fault)
+    return dict(
+        params={k: run[k] for k in PARAMS}, scheme=run["scheme"], dx=run["dx"],
+        status=status_of(fault), fault=fault, t_reached=float(traj.final.time),
+        completed=bool(traj.completed and traj.fault == 0 and traj.final.time >= t_end - 1e-6),
+        steps=int(traj.steps),
+        spray_max=float(np.max(s["spray_fraction"])) if len(t) else None,
+        energy_rise_max=float(np.max(rise) / e[0]) if len(t) else None,
+        energy_end=float(e[-1] / e[0]) if len(t) else None,
+        volume_error_max=float(np.max(np.abs(vol))) if len(t) else None,
+        volume_error_after_1s=float(np.max(np.abs(vol[late]))) if late.any() else None,
+        cg_mean=float(np.mean(s["cg_iterations"])) if len(t) else None,
+        cg_max=int(np.max(s["cg_iterations"])) if len(t) else None,
+        wall_time_s=float(traj.wall_time_s), fault_message=traj.fault_message or None)
+
+
+def run_batch(key, runs: list[dict], t_end: float) -> tuple[list[dict], dict]:
+    """One batch of the map (:func:`batches`) through :func:`jsph.sweep`."""
+    from jsph import batch, config
+    scheme, dx, courant = key
+    cfg = config.load(CONFIG, [f"scene.dx={dx!r}", f"time.t_end={t_end!r}",
+                               f"time.courant={courant!r}",
+                               f"time.frame_interval={min(0.1, t_end)!r}",
+                               f"solver.scheme={scheme!r}",
+                               f"solver.kappa_max={KAPPA_MAX!r}", "output.snapshot_times=[]"])
+    labels = [{k: r[k] for k in PARAMS if k != "courant"} for r in runs]
+    scene, params, particles, labels = batch.members(cfg, labels)
+    result = batch.sweep(scene, params, particles=particles, labels=labels, progress=False)
+    info = dict(scheme=scheme, dx=dx, members=len(runs), compile_time_s=result.compile_time_s,
+                wall_time_s=result.wall_time_s, n_moving=int(scene.static.n_moving))
+    return [record(r, traj, t_end) for r, traj in zip(runs, result.members)], info
+
+
+def measure(json_path: Path, t_end: float, only_dx, resume: bool) -> dict:
+    import jax
+    jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
+    old = json.loads(json_path.read_text()) if resume and json_path.exists() else {}
+    done = {_key(r): r for r in old.get("runs", [])} if old.get("t_end") == t_end else {}
+    out = dict(config=str(CONFIG.relative_to(ROOT)), t_end=t_end, kappa_max=KAPPA_MAX,
+               axes=AXES, default=DEFAULT, user_region=USER_REGION,
+               runs=list(done.values()), batches=old.get("batches", []) if done else [])
+    todo = [r for r in plan() if _key(r) not in done and (not only_dx or r["dx"] in only_dx)]
+    groups = batches(todo)
+    for i, (key, runs) in enumerate(groups):
+        clock = time.perf_counter()
+        print(f"[{i + 1}/{len(groups)}] scheme={key[0]} dx={key[1]} courant={key[2]}: "
+              f"{len(runs)} runs", flush=True)
+        recs, info = run_batch(key, runs, t_end)
+        out["runs"] += recs
+        out["batches"].append({**info, "courant": key[2]})
+        tally = Counter(r["status"] for r in recs)
+        print(f"    {time.perf_counter() - clock:.0f} s: {dict(tally)}", flush=True)
+        json_path.write_text(json.dumps(_jsonable(out), indent=1) + "\n")
+    return out
+
+
+def _jsonable(obj):
+    from jsph.io import _jsonable as j
+    return j(obj)
+
+
+# ------------------------------------------------------------------------------ summary
+
+def _in_region(p: dict) -> bool:
+    return all(lo - 1e-12 <= p[k] <= hi + 1e-12 for k, (lo, hi) in USER_REGION.items())
+
+
+def _value(r, axis):
+    return r["dx"] if axis == "dx" else r["params"][axis]
+
+
+def safe_box(runs: list[dict]) -> dict:
+    """The box of axis values around the default inside which every run completed, grown one
+    axis value at a time (each axis up, then down, repeated until nothing grows) and only onto
+    values the map has runs for: ``{axis: (lo, hi)}``. A greedy box, not the only one; it
+    claims only the map's runs inside it (the planes), not every combination."""
+    axes = (*PARAMS, "dx")
+    box = {a: [AXES[a].index(DEFAULT[a])] * 2 for a in axes}
+
+    def inside(b):  # (an axis may be listed in descending order: dx)
+        return [r for r in runs if all(
+            min(AXES[a][b[a][0]], AXES[a][b[a][1]]) <= _value(r, a)
+            <= max(AXES[a][b[a][0]], AXES[a][b[a][1]]) for a in axes)]
+
+    if not inside(box) or not all(r["completed"] for r in inside(box)):
+        return {}
+    grown = True
+    while grown:
+        grown = False
+        for a in axes:
+            for end, step in ((1, 1), (0, -1)):
+                trial = {k: list(v) for k, v in box.items()}
+                trial[a][end] += step
+                if not 0 <= trial[a][end] < len(AXES[a]):
+                    continue
+                new = inside(trial)
+                # grow only onto runs that exist (never vacuously) and all completed
+                if len(new) > len(inside(box)) and all(r["completed"] for r in new):
+                    box, grown = trial, True
+    return {a: tuple(sorted((AXES[a][lo], AXES[a][hi]))) for a, (lo, hi) in box.items()}
+
+
+def summary(data: dict) -> dict:
+    """Counts per scheme and status; for the jsph scheme, per axis value the share of its runs
+    that completed, and the failures inside the user region (a bug unless explained)."""
+    runs = data["runs"]
+    out = {"n_runs": len(runs), "schemes": {}}
+    for scheme in SCHEMES:
+        rs = [r for r in runs if r["scheme"] == scheme]
+        done = [r for r in rs if r["completed"]]
+        t_fail = [r["t_reached"] for r in rs if not r["completed"]]
+        by_axis = {}
+        for axis in (*PARAMS, "dx"):
+            by_axis[axis] = {}
+            for v in AXES[axis]:
+                sel = [r for r in rs if (r["dx"] if axis == "dx" else r["params"][axis]) == v]
+                if sel:
+                    by_axis[axis][v] = (sum(r["completed"] for r in sel), len(sel))
+        region = [r for r in rs if _in_region(r["params"])]
+        out["schemes"][scheme] = dict(
+            n=len(rs), completed=len(done), statuses=dict(Counter(r["status"] for r in rs)),
+            t_fail_median=float(np.median(t_fail)) if t_fail else None,
+            t_fail_max=float(np.max(t_fail)) if t_fail else None,
+            by_axis=by_axis, region_runs=len(region), safe_box=safe_box(rs),
+            region_failures=[r for r in region if not r["completed"]])
+    return out
+
+
+def _fmt(v) -> str:
+    return f"{v:g}"
+
+
+def readme_block(data: dict) -> str:
+    s = summary(data)
+    j, seed = s["schemes"]["jsph"], s["schemes"]["seed"]
+    lines = [f"{s['n_runs']} runs of the sediment dam break to t = {data['t_end']:g} s "
+             f"(`python benchmarks/stability.py`; every run in `docs/stability_map.json`):", ""]
+    lines.append(f"- scheme `jsph`: {j['completed']} of {j['n']} completed; inside the region "
+                 "a user would choose (" + ", ".join(
+                     f"{k} {_fmt(lo)}-{_fmt(hi)}" for k, (lo, hi) in USER_REGION.items())
+                 + f", any dx) {j['region_runs'] - len(j['region_failures'])} of "
+                 f"{j['region_runs']} completed.")
+    first = len(lines) - 1
+    if j["safe_box"]:
+        lines[first] += (" Every run of the map inside " + ", ".join(
+            f"{k} {_fmt(lo)}" + (f"-{_fmt(hi)}" if hi != lo else "")
+            for k, (lo, hi) in j["safe_box"].items()) + " completed (dx in m; a box grown from "
+            "the default onto the runs the map has).")
+    fails = {}
+    for axis in (*PARAMS, "dx"):
+        bad = [f"{_fmt(v)} ({n - k} of {n} failed)" for v, (k, n) in j["by_axis"][axis].items()
+               if k < n]
+        if bad:
+            fails[axis] = bad
+    if fails:
+        lines[first] += " Where it fails, per axis value: " + "; ".join(
+            f"{axis} {', '.join(b)}" for axis, b in fails.items()) + "."
+    statuses = {k: v for k, v in j["statuses"].items() if k != "completed"}
+    if statuses:
+        lines[first] += " Failures: " + ", ".join(f"{v} x {k}" for k, v in statuses.items()) + "."
+    lines.append(f"- scheme `seed` (the seed paper's stages, every coefficient as `jsph`'s): "
+                 f"{seed['completed']} of {seed['n']} completed"
+                 + (f"; failed runs stop at a median t = {seed['t_fail_median']:.2f} s "
+                    f"(latest {seed['t_fail_max']:.2f} s): " + ", ".join(
+                        f"{v} x {k}" for k, v in seed["statuses"].items() if k != "completed")
+                    if seed["t_fail_median"] is not None else "") + ".")
+    peers = _peers()
+    if peers:
+        lines.append("- PySPH 1.0b2 on the water dam break, each scheme with its own time-step rule "
+                     "(`docs/speed_accuracy.json`, `benchmarks/peers/run_peers.py`; not yet over "
+                     "the dx x Courant slice): " + "; ".join(
+                         f"{p['scheme'].upper()} at dx = {p['dx']:g} m, {p['dt_rule']}: "
+                         f"{p['status']}" + (f" to {p['t_end']:g} s" if p["status"] == "completed"
+                                            else "") for p in peers) + ".")
+    return "\n".join(lines) + "\n"
+
+
+def _peers() -> list[dict]:
+    """The PySPH runs of the speed issue's chart, where they were run (their status)."""
+    path = ROOT / "docs" / "speed_accuracy.json"
+    return json.loads(path.read_text()).get("peers", []) if path.exists() else []
+
+
+def runs_table(data: dict) -> str:
+    """Per batch: members, completed, statuses, wall time (docs/stability.md)."""
+    rows = ["| scheme | dx (m) | Courant | runs | completed | failures | stepping (s) |",
+            "|---|---|---|---|---|---|---|"]
+    for b in data["batches"]:
+        rs = [r for r in data["runs"] if r["scheme"] == b["scheme"] and r["dx"] == b["dx"]
+              and (b["courant"] is None or r["params"]["courant"] == b["courant"])]
+        fails = Counter(r["status"] for r in rs if not r["completed"])
+        rows.append(f"| {b['scheme']} | {b['dx']:g} | "
+                    f"{'all' if b['courant'] is None else _fmt(b['courant'])} | {len(rs)} | "
+                    f"{sum(r['completed'] for r in rs)} | "
+                    f"{', '.join(f'{v} x {k}' for k, v in fails.items()) or '-'} | "
+                    f"{b['wall_time_s']:.0f} |")
+    missing = not_run(data)
+    if missing:
+        rows += ["", f"Planned and not run ({len(missing)}; each a single run of dx = "
+                 f"{min(r['dx'] for r in missing):g} m too long for the time this map had on "
+                 "this 2-core CPU): " + "; ".join(
+                     f"{r['scheme']} dx = {r['dx']:g}, c = {_fmt(r['c'])}, Courant = "
+                     f"{_fmt(r['courant'])}, beta = {_fmt(r['beta'])}, kappa = "
+                     f"{_fmt(r['kappa'])}" for r in missing) + "."]
+    return "\n".join(rows)
+
+
+def not_run(data: dict) -> list[dict]:
+    """The runs of :func:`plan` that ``data`` does not hold (stopped for cost, or not reached)."""
+    done = {_key(r) for r in data["runs"]}
+    return [r for r in plan() if _key(r) not in done]
+
+
+def region_table(data: dict) -> str:
+    """Every failed jsph run inside the user region, with its numbers (docs/stability.md)."""
+    bad = summary(data)["schemes"]["jsph"]["region_failures"]
+    if not bad:
+        return "No run of scheme `jsph` inside the user region failed."
+    rows = ["| dx | c | Courant | beta | kappa | status | t reached (s) |",
+            "|---|---|---|---|---|---|---|"]
+    for r in bad:
+        p = r["params"]
+        rows.append(f"| {r['dx']:g} | {_fmt(p['c'])} | {_fmt(p['courant'])} | {_fmt(p['beta'])} "
+                    f"| {_fmt(p['kappa'])} | {r['status']} | {r['t_reached']:.3f} |")
+    return "\n".join(rows)
+
+
+def render(data: dict, out_dir: Path, readme: Path, doc: Path):
+    from jsph import plotting
+    from jsph.io import write_marker_block
+    plotting.stability_figure(data, USER_PLANES, out_dir / "stability_map.png",
+                              title="user planes (dx = 0.008 m unless on the axis)")
+    coarse = [(x, y) for x, y in itertools.combinations(PARAMS, 2)]
+    plotting.stability_figure(data, coarse, out_dir / "stability_map_coarse.png",
+                              fixed_dx=COARSE_DX, title=f"coarse map, dx = {COARSE_DX:g} m")
+    write_marker_block(readme, "stability-map", readme_block(data))
+    write_marker_block(doc, "stability-map", readme_block(data))
+    write_marker_block(doc, "stability-runs", runs_table(data) + "\n\n" + region_table(data))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--t-end", type=float, default=2.0)
+    ap.add_argument("--json", default=str(ROOT / "docs" / "stability_map.json"))
+    ap.add_argument("--readme", default=str(ROOT / "README.md"))
+    ap.add_argument("--doc", default=str(ROOT / "docs" / "stability.md"))
+    ap.add_argument("--only-dx", type=float, nargs="*", default=None)
+    ap.add_argument("--resume", action="store_true", help="skip the runs already in --json")
+    ap.add_argument("--render", action="store_true", help="redraw from --json, run nothing")
+    args = ap.parse_args(argv)
+    json_path = Path(args.json)
+    if args.render:
+        data = json.loads(json_path.read_text())
+    else:
+        data = measure(json_path, args.t_end, args.only_dx, args.resume)
+        data = json.loads(json_path.read_text())
+    render(data, json_path.parent, Path(args.readme), Path(args.doc))
+    print(readme_block(data))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,172 @@
+"""Stability where methods fail: the default configuration and its neighbourhood to 2 s, the
+stability map's plan, and the long run (benchmarks/stability.py, benchmarks/long_run.py,
+docs/stability.md). The fault detectors' own cases are in tests/test_reliability.py."""
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import simulate_config
+from jsph import batch, config, rollout
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the neighbourhood of the default a user would choose (the stability issue), one factor at a
+#: time: every end of every range, plus the default
+NEIGHBOURHOOD = [{}, {"courant": 0.05}, {"courant": 0.2}, {"beta": 0.9}, {"beta": 0.97},
+                 {"c": 1.0}, {"kappa": 1.2}, {"kappa": 1.5}]
+
+
+def _benchmark(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _neighbourhood(dx):
+    """Every member of NEIGHBOURHOOD on the sediment dam break (c = 2.65 by default) to 2 s,
+    one batch per Courant number (their step counts differ by 4x): ``[(label, traj)]``."""
+    cfg = config.load(ROOT / "configs" / "dam_break_sediment.toml",
+                      [f"scene.dx={dx!r}", "time.t_end=2.0", "time.frame_interval=0.1",
+                       "solver.kappa_max=1.5", "output.snapshot_times=[]"])
+    default = {"c": cfg.physics.c, "courant": cfg.time.courant, "beta": cfg.physics.beta,
+               "kappa": cfg.physics.kappa}
+    points = [{**default, **change} for change in NEIGHBOURHOOD]
+    out = []
+    for courant in sorted({p["courant"] for p in points}):
+        labels = [p for p in points if p["courant"] == courant]
+        scene, params, particles, labels = batch.members(cfg, labels)
+        result = batch.sweep(scene, params, particles=particles, labels=labels, progress=False)
+        out += list(zip(labels, result.members))
+    return out
+
+
+def _assert_stable(members):
+    """No fault, t = 2 s reached, the volume within 1 % after the first second and no net
+    energy gain (the totals of the map's runs: docs/stability_map.json)."""
+    for label, traj in members:
+        assert traj.fault == 0 and traj.completed, (label, traj.fault_message)
+        s = traj.series
+        assert float(traj.final.time) == pytest.approx(2.0, abs=1e-5), label
+        late = s["time"] >= 1.0
+        volume = s["volume"] / s["volume"][0] - 1.0
+        assert np.max(np.abs(volume[late])) < 0.01, (label, np.max(np.abs(volume[late])))
+        energy = s["kinetic_energy"] + s["potential_energy"]
+        assert energy[-1] < energy[0], label
+
+
+@pytest.mark.slow
+def test_default_neighbourhood_is_stable_to_2_s_at_dx_0016():
+    """Courant 0.05-0.2, beta 0.9-0.97, c 1-2.65, kappa 1.2-1.5 (one factor at a time through
+    the default), the sediment dam break at dx = 0.016 m to 2 s."""
+    _assert_stable(_neighbourhood(0.016))
+
+
+@pytest.mark.slow
+def test_default_neighbourhood_is_stable_to_2_s():
+    """The same at the default dx = 0.008 m."""
+    _assert_stable(_neighbourhood(0.008))
+
+
+def test_courant_0_2_gets_the_skin_its_steps_need():
+    """The stability map's one failure inside the user region: the water dam break at Courant
+    0.2 tripped the skin check in the first impact (t = 0.28 s) with the fixed 0.5 dx skin --
+    advection 0.2 dx plus the 0.1 dx shifting cap leave no margin under half the skin. The
+    skin now follows the Courant number (jsph.scenes.skin_in_dx: 0.75 dx here) and the run goes
+    through the impact (the map: every Courant 0.2 and 0.4 run at dx = 0.008 m completes 2 s)."""
+    run = ["time.courant=0.2", "time.frame_interval=0.05"]
+    scene, _, traj = simulate_config("dam_break.toml", run, t_end=0.35)
+    assert scene.static.skin == pytest.approx(0.75 * scene.static.dx)
+    assert traj.fault == 0 and traj.completed, traj.fault_message
+    _, _, narrow = simulate_config("dam_break.toml", run + ["solver.skin=0.5"], t_end=0.35)
+    assert narrow.fault & rollout.FAULT_SKIN and 0.2 < float(narrow.final.time) < 0.35
+
+
+def test_stability_map_plan_holds_every_line_and_plane():
+    """The map's plan (benchmarks/stability.py): at least 200 runs, both schemes, every
+    one-factor line through the default, the user planes at the default dx, and every run's
+    batch shares its shape."""
+    stability = _benchmark("stability")
+    runs = stability.plan()
+    assert len(runs) >= 200
+    keys = {(r["scheme"], r["dx"], *(r[k] for k in stability.PARAMS)) for r in runs}
+    assert len(keys) == len(runs)  # no repeats
+    default = stability.DEFAULT
+    for scheme in stability.SCHEMES:
+        for axis, values in stability.AXES.items():
+            for v in values:  # the one-factor lines
+                point = {**default, axis: v}
+                assert (scheme, point["dx"], *(point[k] for k in stability.PARAMS)) in keys
+        for x, y in stability.USER_PLANES:
+            for vx in stability.AXES[x]:
+                for vy in stability.AXES[y]:
+                    point = {**default, x: vx, y: vy}
+                    assert (scheme, point["dx"], *(point[k] for k in stability.PARAMS)) in keys
+    for (scheme, dx, courant), members in stability.batches(runs):
+        assert {(r["scheme"], r["dx"]) for r in members} == {(scheme, dx)}
+        assert courant is None or {r["courant"] for r in members} == {courant}
+
+
+def test_stability_summary_counts_each_status():
+    """The README's summary is computed from the runs, not written: two failures in the user
+    region are counted and named."""
+    stability = _benchmark("stability")
+    base = dict(scheme="jsph", dx=0.008, fault=0, completed=True, status="completed",
+                t_reached=2.0)
+    runs = [dict(base, params={"c": 2.65, "courant": 0.1, "beta": 0.95, "kappa": 1.3}),
+            dict(base, params={"c": 1.0, "courant": 0.1, "beta": 0.95, "kappa": 1.3}),
+            dict(base, params={"c": 1.0, "courant": 0.2, "beta": 0.9, "kappa": 1.2},
+                 completed=False, fault=16, status="skin", t_reached=0.3),
+            dict(base, params={"c": 20.0, "courant": 0.1, "beta": 0.95, "kappa": 1.3},
+                 completed=False, fault=32, status="dt", t_reached=0.01),
+            dict(base, scheme="seed", params={"c": 2.65, "courant": 0.1, "beta": 0.95,
+                                               "kappa": 1.3},
+                 completed=False, fault=4, status="nan", t_reached=0.2)]
+    data = dict(runs=runs, t_end=2.0)
+    s = stability.summary(data)
+    j = s["schemes"]["jsph"]
+    assert (j["n"], j["completed"], j["region_runs"], len(j["region_failures"])) == (4, 2, 3, 1)
+    assert j["by_axis"]["c"][20.0] == (0, 1) and j["by_axis"]["courant"][0.1] == (2, 3)
+    assert s["schemes"]["seed"]["t_fail_median"] == 0.2
+    # the box grows only onto runs that exist and completed: not over c = 20, not vacuously
+    # over a Courant number of dx = 0.008 m the runs do not hold
+    assert j["safe_box"] == {"c": (1.0, 2.65), "courant": (0.1, 0.1), "beta": (0.95, 0.95),
+                             "kappa": (1.3, 1.3), "dx": (0.008, 0.008)}
+    text = stability.readme_block(data)
+    assert "2 of 4 completed" in text and "2 of 3 completed" in text and "1 x skin" in text
+    assert "Every run of the map inside c 1-2.65, courant 0.1," in text
+
+
+@pytest.fixture(scope="module")
+def long_run():
+    """benchmarks/long_run.py's measurement: the default dam break to 10 s (about 5 min)."""
+    return _benchmark("long_run").measure(10.0, [])
+
+
+@pytest.mark.slow
+def test_long_run_completes_ten_seconds(long_run):
+    assert long_run["status"] == "completed" and long_run["t_reached"] == pytest.approx(10.0)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="shifting adds energy in the first impact: measured "
+                   "7.96e-3 E0 above the running minimum at t = 0.39 s (4.3e-3 at 0.17 s "
+                   "with shifting off; docs/stability.md)")
+def test_long_run_injects_no_energy(long_run):
+    assert long_run["energy_rise_max"] <= 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the volume error is 1.01 % at t = 1.0 s, on its way "
+                   "down: within 0.12 % from 2 s on (docs/stability.md)")
+def test_long_run_volume_within_one_percent_after_one_second(long_run):
+    assert long_run["volume_error_after_1s"] <= 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="free-surface particles at P = 0 cluster side by side: "
+                   "closest pair 0.03 dx at t = 7.05 s, below 0.4 dx from t = 0.5 s on "
+                   "(docs/stability.md)")
+def test_long_run_has_no_clustering(long_run):
+    assert long_run["closest_pair_min"] >= 0.4
