@@ -24,7 +24,8 @@ minimum (in E0, the initial total energy over the bed), the volume error, CG ite
 steps. Writes ``docs/stability_map.json`` (after every batch: ``--resume`` skips the batches
 already there), the figures ``docs/stability_map.png`` (the user planes) and
 ``docs/stability_map_coarse.png`` (the coarse map), the block ``stability-map`` of README.md
-(the plain-words summary of the safe region, repeated in docs/stability.md) and the block
+(the plain-words summary of the safe region; docs/stability.md has it with the failures in
+detail and the PySPH runs) and the block
 ``stability-runs`` of docs/stability.md. ``--render`` redraws the figures and the blocks from
 the JSON.
 """
@@ -136,6 +137,7 @@ def run_batch(key, runs: list[dict], t_end: float) -> tuple[list[dict], dict]:
 def measure(json_path: Path, t_end: float, only_dx, resume: bool) -> dict:
     import jax
     jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
+    from jsph.io import _jsonable
     old = json.loads(json_path.read_text()) if resume and json_path.exists() else {}
     done = {_key(r): r for r in old.get("runs", [])} if old.get("t_end") == t_end else {}
     out = dict(config=str(CONFIG.relative_to(ROOT)), t_end=t_end, kappa_max=KAPPA_MAX,
@@ -154,11 +156,6 @@ def measure(json_path: Path, t_end: float, only_dx, resume: bool) -> dict:
         print(f"    {time.perf_counter() - clock:.0f} s: {dict(tally)}", flush=True)
         json_path.write_text(json.dumps(_jsonable(out), indent=1) + "\n")
     return out
-
-
-def _jsonable(obj):
-    from jsph.io import _jsonable as j
-    return j(obj)
 
 
 # ------------------------------------------------------------------------------ summary
@@ -232,41 +229,44 @@ def _fmt(v) -> str:
     return f"{v:g}"
 
 
-def readme_block(data: dict) -> str:
+def readme_block(data: dict, detail: bool = False) -> str:
+    """The summary of the map: counts, the user region and the safe box (README); with
+    ``detail`` also the failures per axis value and by kind, and the PySPH runs
+    (docs/stability.md)."""
     s = summary(data)
     j, seed = s["schemes"]["jsph"], s["schemes"]["seed"]
     lines = [f"{s['n_runs']} runs of the sediment dam break to t = {data['t_end']:g} s "
              f"(`python benchmarks/stability.py`; every run in `docs/stability_map.json`):", ""]
-    lines.append(f"- scheme `jsph`: {j['completed']} of {j['n']} completed; inside the region "
-                 "a user would choose (" + ", ".join(
-                     f"{k} {_fmt(lo)}-{_fmt(hi)}" for k, (lo, hi) in USER_REGION.items())
-                 + f", any dx) {j['region_runs'] - len(j['region_failures'])} of "
-                 f"{j['region_runs']} completed.")
-    first = len(lines) - 1
+    jsph = (f"- scheme `jsph`: {j['completed']} of {j['n']} completed; inside the region a user "
+            "would choose (" + ", ".join(f"{k} {_fmt(lo)}-{_fmt(hi)}"
+                                         for k, (lo, hi) in USER_REGION.items())
+            + f", any dx) {j['region_runs'] - len(j['region_failures'])} of "
+            f"{j['region_runs']} completed.")
     if j["safe_box"]:
-        lines[first] += (" Every run of the map inside " + ", ".join(
+        jsph += (" Every run of the map inside " + ", ".join(
             f"{k} {_fmt(lo)}" + (f"-{_fmt(hi)}" if hi != lo else "")
             for k, (lo, hi) in j["safe_box"].items()) + " completed (dx in m; a box grown from "
             "the default onto the runs the map has).")
-    fails = {}
-    for axis in (*PARAMS, "dx"):
-        bad = [f"{_fmt(v)} ({n - k} of {n} failed)" for v, (k, n) in j["by_axis"][axis].items()
-               if k < n]
-        if bad:
-            fails[axis] = bad
-    if fails:
-        lines[first] += " Where it fails, per axis value: " + "; ".join(
-            f"{axis} {', '.join(b)}" for axis, b in fails.items()) + "."
+    fails = {axis: [f"{_fmt(v)} ({n - k} of {n} failed)"
+                    for v, (k, n) in j["by_axis"][axis].items() if k < n]
+             for axis in (*PARAMS, "dx")}
+    fails = {axis: bad for axis, bad in fails.items() if bad}
     statuses = {k: v for k, v in j["statuses"].items() if k != "completed"}
-    if statuses:
-        lines[first] += " Failures: " + ", ".join(f"{v} x {k}" for k, v in statuses.items()) + "."
-    lines.append(f"- scheme `seed` (the seed paper's stages, every coefficient as `jsph`'s): "
-                 f"{seed['completed']} of {seed['n']} completed"
-                 + (f"; failed runs stop at a median t = {seed['t_fail_median']:.2f} s "
-                    f"(latest {seed['t_fail_max']:.2f} s): " + ", ".join(
-                        f"{v} x {k}" for k, v in seed["statuses"].items() if k != "completed")
-                    if seed["t_fail_median"] is not None else "") + ".")
-    peers = _peers()
+    if detail and fails:
+        jsph += " Where it fails, per axis value: " + "; ".join(
+            f"{axis} {', '.join(b)}" for axis, b in fails.items()) + "."
+    if detail and statuses:
+        jsph += " Failures: " + ", ".join(f"{v} x {k}" for k, v in statuses.items()) + "."
+    seed_line = (f"- scheme `seed` (the seed paper's stages, every coefficient as `jsph`'s): "
+                 f"{seed['completed']} of {seed['n']} completed")
+    if seed["t_fail_median"] is not None:
+        seed_line += (f"; failed runs stop at a median t = {seed['t_fail_median']:.2f} s "
+                      f"(latest {seed['t_fail_max']:.2f} s)")
+        if detail:
+            seed_line += ": " + ", ".join(f"{v} x {k}" for k, v in seed["statuses"].items()
+                                          if k != "completed")
+    lines += [jsph, seed_line + "."]
+    peers = _peers() if detail else []
     if peers:
         lines.append("- PySPH 1.0b2 on the water dam break, each scheme with its own time-step rule "
                      "(`docs/speed_accuracy.json`, `benchmarks/peers/run_peers.py`; not yet over "
@@ -336,7 +336,7 @@ def render(data: dict, out_dir: Path, readme: Path, doc: Path):
     plotting.stability_figure(data, coarse, out_dir / "stability_map_coarse.png",
                               fixed_dx=COARSE_DX, title=f"coarse map, dx = {COARSE_DX:g} m")
     write_marker_block(readme, "stability-map", readme_block(data))
-    write_marker_block(doc, "stability-map", readme_block(data))
+    write_marker_block(doc, "stability-map", readme_block(data, detail=True))
     write_marker_block(doc, "stability-runs", runs_table(data) + "\n\n" + region_table(data))
 
 

@@ -29,6 +29,15 @@ def x64():
     jax.config.update("jax_enable_x64", False)
 
 
+def load_benchmark(name: str):
+    """The module ``benchmarks/NAME.py`` (its functions are what the tests assert on)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def simulate_config(path=None, overrides=(), t_end=None, text=None):
     """Build the scene of ``configs/PATH`` (or of TOML ``text``) with ``--set`` overrides and
     run it to ``t_end`` (default: the config's): ``(scene, final, trajectory)``; a fault is

@@ -7,6 +7,7 @@ import numpy as np
 import optax
 import pytest
 
+from conftest import load_benchmark
 from jsph import calibrate, config, rollout, scenes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -198,16 +199,8 @@ def test_aligned_front_crosses_the_origin_at_the_experiments_time():
     assert float(dZ) == pytest.approx(float(expected), rel=1e-4)
 
 
-def _benchmark(name):
-    import importlib.util
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def _gradient_checks():
-    return _benchmark("gradient_checks")
+    return load_benchmark("gradient_checks")
 
 
 _CHECKS = {}
@@ -258,7 +251,7 @@ def test_gradient_checks_of_every_leaf(scene_name, mode, leaf):
 def test_soft_and_hard_free_surface_fronts_agree_to_one_second():
     """The calibration issue's condition on soft mode: the dam break's front within 1 % of the
     hard mode's to t = 1 s (benchmarks/soft_surface.py; measured 0.46 % at 0.22 s)."""
-    soft_surface = _benchmark("soft_surface")
+    soft_surface = load_benchmark("soft_surface")
     r = soft_surface.compare(1.0)
     assert r["faults"] == {"hard": 0, "soft": 0}
     assert r["max_rel"] <= soft_surface.TARGET, r["max_rel"]

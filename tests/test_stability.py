@@ -1,13 +1,12 @@
 """Stability where methods fail: the default configuration and its neighbourhood to 2 s, the
 stability map's plan, and the long run (benchmarks/stability.py, benchmarks/long_run.py,
 docs/stability.md). The fault detectors' own cases are in tests/test_reliability.py."""
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import simulate_config
+from conftest import load_benchmark, simulate_config
 from jsph import batch, config, rollout
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,13 +14,6 @@ ROOT = Path(__file__).resolve().parents[1]
 #: time: every end of every range, plus the default
 NEIGHBOURHOOD = [{}, {"courant": 0.05}, {"courant": 0.2}, {"beta": 0.9}, {"beta": 0.97},
                  {"c": 1.0}, {"kappa": 1.2}, {"kappa": 1.5}]
-
-
-def _benchmark(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _neighbourhood(dx):
@@ -87,7 +79,7 @@ def test_stability_map_plan_holds_every_line_and_plane():
     """The map's plan (benchmarks/stability.py): at least 200 runs, both schemes, every
     one-factor line through the default, the user planes at the default dx, and every run's
     batch shares its shape."""
-    stability = _benchmark("stability")
+    stability = load_benchmark("stability")
     runs = stability.plan()
     assert len(runs) >= 200
     keys = {(r["scheme"], r["dx"], *(r[k] for k in stability.PARAMS)) for r in runs}
@@ -111,7 +103,7 @@ def test_stability_map_plan_holds_every_line_and_plane():
 def test_stability_summary_counts_each_status():
     """The README's summary is computed from the runs, not written: two failures in the user
     region are counted and named."""
-    stability = _benchmark("stability")
+    stability = load_benchmark("stability")
     base = dict(scheme="jsph", dx=0.008, fault=0, completed=True, status="completed",
                 t_reached=2.0)
     runs = [dict(base, params={"c": 2.65, "courant": 0.1, "beta": 0.95, "kappa": 1.3}),
@@ -134,14 +126,15 @@ def test_stability_summary_counts_each_status():
     assert j["safe_box"] == {"c": (1.0, 2.65), "courant": (0.1, 0.1), "beta": (0.95, 0.95),
                              "kappa": (1.3, 1.3), "dx": (0.008, 0.008)}
     text = stability.readme_block(data)
-    assert "2 of 4 completed" in text and "2 of 3 completed" in text and "1 x skin" in text
+    assert "2 of 4 completed" in text and "2 of 3 completed" in text and "skin" not in text
+    assert "1 x skin" in stability.readme_block(data, detail=True)
     assert "Every run of the map inside c 1-2.65, courant 0.1," in text
 
 
 @pytest.fixture(scope="module")
 def long_run():
     """benchmarks/long_run.py's measurement: the default dam break to 10 s (about 5 min)."""
-    return _benchmark("long_run").measure(10.0, [])
+    return load_benchmark("long_run").measure(10.0, [])
 
 
 @pytest.mark.slow

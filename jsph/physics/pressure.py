@@ -47,18 +47,29 @@ def _pair_terms(pairs: Pairs, pressure, density, mass, wall_jump, wall_sigma):
     return p_a, rho_a, sigma_a, sigma_w, p_a + wall_jump
 
 
+def _symmetric_sum(pairs: Pairs, moving_term, *, pressure, density, mass, wall_jump,
+                   wall_sigma):
+    """``(1/m_a) sum_b T_ab grad_a W_ab`` [M, 2] with ``T_ab = moving_term(p_a, sigma_a,
+    sigma_b)`` [M, K] on moving pairs and the mirror/image term ``P_a/sigma_a^2 + P_w/sigma_w^2``
+    on wall pairs (the form shared by :func:`symmetric_form` and :func:`interface_form`)."""
+    p_a, _, sigma_a, sigma_w, p_w = _pair_terms(pairs, pressure, density, mass, wall_jump,
+                                                wall_sigma)
+    sigma_b = pairs.gather(density) / pairs.gather(mass)
+    sym = (jnp.where(pairs.moving, moving_term(p_a, sigma_a, sigma_b), 0.0)
+           + jnp.where(pairs.wall, p_a / sigma_a**2 + p_w / sigma_w**2, 0.0)) / mass[:, None]
+    return jnp.sum(sym[..., None] * pairs.grad_w, axis=1)
+
+
 def symmetric_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
     """Number-density symmetric form ``(1/m_a) sum_b (P_a/sigma_a^2 + P_b/sigma_b^2) grad_a W_ab``
     [M, 2] m/s^2 (Hu & Adams 2006; Shao & Lo's for equal masses, seed eq. 16).
 
     Args: pressure [M] Pa; density [M] rho*; mass [M]; wall_jump [M, K] ``P_w - P_a``;
     wall_sigma [M, K] the walls' own number density (default: a mirror of a)."""
-    p_a, _, sigma_a, sigma_w, p_w = _pair_terms(pairs, pressure, density, mass, wall_jump,
-                                                wall_sigma)
-    sigma_b = pairs.gather(density) / pairs.gather(mass)
-    sym = (jnp.where(pairs.moving, p_a / sigma_a**2 + pairs.gather(pressure) / sigma_b**2, 0.0)
-           + jnp.where(pairs.wall, p_a / sigma_a**2 + p_w / sigma_w**2, 0.0)) / mass[:, None]
-    return jnp.sum(sym[..., None] * pairs.grad_w, axis=1)
+    p_b = pairs.gather(pressure)
+    return _symmetric_sum(pairs, lambda p_a, s_a, s_b: p_a / s_a**2 + p_b / s_b**2,
+                          pressure=pressure, density=density, mass=mass, wall_jump=wall_jump,
+                          wall_sigma=wall_sigma)
 
 
 def interface_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
@@ -73,21 +84,19 @@ def interface_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sig
     ``(1 + c)^2 / (4 c)`` times what the PPE solved for: 1.26 at c = 2.65, 3.0 at c = 10,
     5.5 at c = 20, and above 2 the correction overshoots each step by more than the error
     it removes (at c = 20 the dam break and the stratified tank blew up within tens of steps,
-    docs/stability.md). With ``Pt_ab``
-    the pair sees ``2 (P_b - P_a) / (rho_a + rho_b)``, the PPE's own coefficient. Like pairs
-    and walls are as :func:`symmetric_form` (for equal ``sigma`` the two agree)."""
-    p_a, _, sigma_a, sigma_w, p_w = _pair_terms(pairs, pressure, density, mass, wall_jump,
-                                                wall_sigma)
-    m_b, rho_b, p_b = pairs.gather(mass), pairs.gather(density), pairs.gather(pressure)
+    docs/stability.md). With ``Pt_ab`` the pair sees ``2 (P_b - P_a) / (rho_a + rho_b)``, the
+    PPE's own coefficient. Like pairs and walls are as :func:`symmetric_form`."""
+    p_b, rho_b = pairs.gather(pressure), pairs.gather(density)
     rho_a = density[:, None]
-    sigma_b = rho_b / m_b
-    unlike = m_b != mass[:, None]
-    p_tilde = (rho_b * p_a + rho_a * p_b) / (rho_a + rho_b)
-    moving = jnp.where(unlike, (1.0 / sigma_a**2 + 1.0 / sigma_b**2) * p_tilde,
-                       p_a / sigma_a**2 + p_b / sigma_b**2)
-    sym = (jnp.where(pairs.moving, moving, 0.0)
-           + jnp.where(pairs.wall, p_a / sigma_a**2 + p_w / sigma_w**2, 0.0)) / mass[:, None]
-    return jnp.sum(sym[..., None] * pairs.grad_w, axis=1)
+    unlike = pairs.gather(mass) != mass[:, None]
+
+    def term(p_a, s_a, s_b):
+        p_tilde = (rho_b * p_a + rho_a * p_b) / (rho_a + rho_b)
+        return jnp.where(unlike, (1.0 / s_a**2 + 1.0 / s_b**2) * p_tilde,
+                         p_a / s_a**2 + p_b / s_b**2)
+
+    return _symmetric_sum(pairs, term, pressure=pressure, density=density, mass=mass,
+                          wall_jump=wall_jump, wall_sigma=wall_sigma)
 
 
 def difference_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
