@@ -43,7 +43,7 @@ LEAVES = ("c", "beta", "kappa", "gravity", "nu", "positions")
 SEDIMENT = ["physics.c=2.65"]
 SCENES = {
     "tank at rest": ("hydrostatic.toml", SEDIMENT + ["sediment.bottom_layer=0.112"]),
-    "dam break": ("dam_break.toml", SEDIMENT + ["scene.dx=0.016", "sediment.bottom_layer=0.064",
+    "dam break": ("dam_break.toml", SEDIMENT + ["scene.dx=0.016", "scene.tank_width=0.576", "sediment.bottom_layer=0.064",
                                                 "solver.neighbor_capacity=64"]),
 }
 MODES = {"hard": [], "soft": ['solver.free_surface="soft"']}

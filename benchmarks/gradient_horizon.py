@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 LEAVES = ("c", "kappa", "gravity")
 OBSERVABLES = ("mean_x", "front", "sediment_centroid_x")
-OVERRIDES = ["scene.dx=0.016", "solver.neighbor_capacity=64", "solver.kappa_max=1.4",
+OVERRIDES = ["scene.dx=0.016", "scene.tank_width=0.576", "solver.neighbor_capacity=64", "solver.kappa_max=1.4",
              'solver.dtype="float64"', "solver.cg_tol=1e-10"]
 
 

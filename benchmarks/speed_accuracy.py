@@ -44,7 +44,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 #: name -> --set overrides of configs/dam_break.toml (one factor at a time through the default)
 POINTS = {
     "default": [],
-    "dx=0.016": ["scene.dx=0.016"],
+    "dx=0.016": ["scene.dx=0.016", "scene.tank_width=0.576"],
     "dx=0.004": ["scene.dx=0.004"],
     "float64": ['solver.dtype="float64"'],
     "cg_tol=1e-3": ["solver.cg_tol=1e-3"],
@@ -55,7 +55,7 @@ POINTS = {
     "source=divergence_free": ['solver.source="divergence_free"'],
     "courant=0.05": ["time.courant=0.05"],
     "courant=0.2": ["time.courant=0.2"],
-    "dx=0.016,cg_tol=1e-4": ["scene.dx=0.016", "solver.cg_tol=1e-4"],
+    "dx=0.016,cg_tol=1e-4": ["scene.dx=0.016", "scene.tank_width=0.576", "solver.cg_tol=1e-4"],
     "dx=0.004,cg_tol=1e-4": ["scene.dx=0.004", "solver.cg_tol=1e-4"],
 }
 QUICK = ["default", "dx=0.016", "cg_tol=1e-4"]

@@ -121,11 +121,12 @@ def run_batch(key, runs: list[dict], t_end: float) -> tuple[list[dict], dict]:
     """One batch of the map (:func:`batches`) through :func:`jsph.sweep`."""
     from jsph import batch, config
     scheme, dx, courant = key
-    cfg = config.load(CONFIG, [f"scene.dx={dx!r}", f"time.t_end={t_end!r}",
-                               f"time.courant={courant!r}",
-                               f"time.frame_interval={min(0.1, t_end)!r}",
-                               f"solver.scheme={scheme!r}",
-                               f"solver.kappa_max={KAPPA_MAX!r}", "output.snapshot_times=[]"])
+    cfg = config.at_spacing(config.load(CONFIG, [f"time.t_end={t_end!r}",
+                                                 f"time.courant={courant!r}",
+                                                 f"time.frame_interval={min(0.1, t_end)!r}",
+                                                 f"solver.scheme={scheme!r}",
+                                                 f"solver.kappa_max={KAPPA_MAX!r}",
+                                                 "output.snapshot_times=[]"]), dx)
     labels = [{k: r[k] for k in PARAMS if k != "courant"} for r in runs]
     scene, params, particles, labels = batch.members(cfg, labels)
     result = batch.sweep(scene, params, particles=particles, labels=labels, progress=False)

@@ -39,7 +39,7 @@ def rung(dx: float, steps: int, repeats: int) -> dict:
 
     from jsph import config, rollout, scenes
     from step_cost import time_unroll
-    scene = scenes.build(config.load(ROOT / "configs" / "dam_break.toml", [f"scene.dx={dx!r}"]))
+    scene = scenes.build(config.at_spacing(config.load(ROOT / "configs" / "dam_break.toml"), dx))
     st = scene.static
     st = st.replace(capacity=max(st.capacity, 56))  # unroll cannot grow it: room up front
     first, median, records, word = time_unroll(st, scene.particles, scene.params, steps, repeats)

@@ -12,6 +12,9 @@ Parts (default: all, a few minutes on 2 CPU cores):
   error, max |u|/sqrt(gH) after the settle time, max displacement / dx, interior
   particles below the free-surface threshold), plus the closest approach to a wall plane, the volume drift and the
   energy;
+* ``tank-convergence`` -- the tank at rest at dx = H/18, H/36, H/72 to 1 s: the pressure L2
+  against the physical surface (half a spacing above the top row) and against the P = 0 row
+  the PPE imposes, the bed row's error, the order of convergence;
 * ``stratified`` -- the same for the two-phase tank, ``configs/stratified.toml`` (with the
   interface spread);
 * ``first-step`` -- the pressure of the dam break's first step against the potential-flow
@@ -44,7 +47,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-PARTS = ("hydrostatic", "stratified", "first-step", "seed", "gradients")
+PARTS = ("hydrostatic", "tank-convergence", "stratified", "first-step", "seed", "gradients")
+#: the tank at rest's resolutions (cells over the depth) and end time of ``tank-convergence``
+TANK_DEPTHS = (18, 36, 72)
+TANK_CONVERGENCE_T_END = 1.0
 #: targets of the extra tank rows (tests/test_validation.py): no particle closer than 0.5 dx
 #: to a wall plane, volume within 1 %, energy never above E0 (1 + 1e-3)
 WALL_GAP_TARGET = 0.5
@@ -60,9 +66,12 @@ GRADIENT_MODES = {
 }
 
 
-def _scene(name, overrides=()):
+def _scene(name, overrides=(), dx=None):
+    """The scene of configs/NAME with ``overrides``, at spacing ``dx`` if given
+    (:func:`jsph.config.at_spacing`)."""
     from jsph import config, scenes
-    return scenes.build(config.load(ROOT / "configs" / name, list(overrides)))
+    cfg = config.load(ROOT / "configs" / name, list(overrides))
+    return scenes.build(cfg if dx is None else config.at_spacing(cfg, dx))
 
 
 def _simulate(scene, t_end=None):
@@ -70,6 +79,24 @@ def _simulate(scene, t_end=None):
     start = time.perf_counter()
     final, traj = rollout.simulate(scene, t_end=t_end, progress=False, raise_on_fault=False)
     return final, traj, time.perf_counter() - start
+
+
+def tank_convergence(depths=TANK_DEPTHS, t_end=TANK_CONVERGENCE_T_END) -> dict:
+    """The tank at rest at dx = H/n for each n of ``depths`` to ``t_end``: the pressure L2
+    against the physical surface and against the P = 0 row, and the bed row's error."""
+    from jsph import run as run_mod
+    runs = []
+    for n in depths:
+        scene = _scene("hydrostatic.toml", [f"time.t_end={t_end!r}"], dx=1.0 / n)
+        final, traj, seconds = _simulate(scene)
+        rows = {r["quantity"]: r["mean"] for r in
+                run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)}
+        runs.append(dict(cells=n, dx=scene.geometry.dx, n_moving=scene.static.n_moving,
+                         t_end=float(final.time), fault=traj.fault_message or None,
+                         l2=rows["pressure L2 rel. error"],
+                         l2_row=rows["pressure L2, P = 0 on the top row"],
+                         bed=rows["bottom-row pressure rel. error"], wall_time_s=seconds))
+    return dict(config="configs/hydrostatic.toml", runs=runs)
 
 
 def tank(name: str) -> dict:
@@ -101,7 +128,7 @@ def first_step(dx: float) -> dict:
     """The dam break after its first step (dt = 1 ms) against the t = 0+ potential flow (as
     ``_first_step`` in tests/test_validation.py)."""
     from jsph import validation
-    scene = _scene("dam_break.toml", [f"scene.dx={dx!r}"])
+    scene = _scene("dam_break.toml", dx=dx)
     final, traj, seconds = _simulate(scene, t_end=1e-3)
     m = scene.static.n_moving
     x, y = np.asarray(scene.particles.position[:m], float).T
@@ -135,7 +162,7 @@ def gradients_worker() -> dict:
 
     out = {}
     for mode, extra in GRADIENT_MODES.items():
-        scene = _scene("dam_break.toml", ["scene.dx=0.016", 'solver.dtype="float64"',
+        scene = _scene("dam_break.toml", ["scene.dx=0.016", "scene.tank_width=0.576", 'solver.dtype="float64"',
                                           "solver.neighbor_capacity=64", *extra])
         water = np.asarray(scene.particles.kind) != jsph.WALL
 
@@ -181,13 +208,31 @@ def tank_md(r: dict) -> str:
             "`benchmarks/validation_report.py`.\n")
 
 
+def _order(coarse: float, fine: float, coarse_dx: float, fine_dx: float) -> str:
+    return f"{math.log(coarse / fine) / math.log(coarse_dx / fine_dx):.2f}"
+
+
+def tank_convergence_md(r: dict) -> str:
+    lines = ["| H/dx | moving particles | L2 vs the physical surface | order | "
+             "L2 vs the P = 0 row | bed row | status |", "|---|---|---|---|---|---|---|"]
+    prev = None
+    for row in r["runs"]:
+        order = "-" if prev is None else _order(prev["l2"], row["l2"], prev["dx"], row["dx"])
+        status = "completed" if row["fault"] is None else row["fault"]
+        lines.append(f"| {row['cells']} | {row['n_moving']} | {100 * row['l2']:.2f} % | {order} | "
+                     f"{100 * row['l2_row']:.2f} % | {100 * row['bed']:.2f} % | {status} |")
+        prev = row
+    return ("\n".join(lines) + f"\n\n`{r['config']}` at each dx to "
+            f"t = {r['runs'][0]['t_end']:.3g} s, float32; the errors of the last frame. Written by "
+            "`benchmarks/validation_report.py`.\n")
+
+
 def first_step_md(r: dict) -> str:
     lines = ["| dx (m) | moving particles | L2 error of P | order | upper face a_x / g | exact |",
              "|---|---|---|---|---|---|"]
     prev = None
     for row in sorted(r["runs"], key=lambda row: -row["dx"]):
-        order = ("-" if prev is None else
-                 f"{math.log(prev['l2'] / row['l2']) / math.log(prev['dx'] / row['dx']):.2f}")
+        order = "-" if prev is None else _order(prev["l2"], row["l2"], prev["dx"], row["dx"])
         lines.append(f"| {row['dx']:g} | {row['n_moving']} | {100 * row['l2']:.2f} % | {order} | "
                      f"{row['face_accel_g']:+.3f} | {row['face_accel_exact_g']:+.3f} |")
         prev = row
@@ -284,7 +329,8 @@ def main(argv=None):
                          f"allowed: {', '.join(PARTS)}")
     path = Path(args.json)
     report = json.loads(path.read_text()) if path.is_file() else {}
-    render = {"hydrostatic": tank_md, "stratified": tank_md, "first-step": first_step_md,
+    render = {"hydrostatic": tank_md, "tank-convergence": tank_convergence_md,
+              "stratified": tank_md, "first-step": first_step_md,
               "seed": seed_md, "gradients": gradients_md}
     if args.render:
         for part in PARTS:
@@ -296,6 +342,8 @@ def main(argv=None):
         print(f"validation_report: {part} ...", flush=True)
         if part == "hydrostatic":
             report[part] = tank("hydrostatic.toml")
+        elif part == "tank-convergence":
+            report[part] = tank_convergence()
         elif part == "stratified":
             report[part] = tank("stratified.toml")
         elif part == "first-step":

@@ -50,8 +50,8 @@ def _spec(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=No
 class SceneConfig:
     kind: str = _spec("dam_break", choices=SCENE_KINDS, doc="scene builder")
     dx: float = _spec(0.008, lo=0.0, hi=1.0, lo_open=True, doc="particle spacing, m")
-    column_width: float = _spec(0.146, lo=0.0, lo_open=True, doc="water column width a, m")
-    column_height: float = _spec(0.292, lo=0.0, lo_open=True, doc="water column height, m")
+    column_width: float = _spec(0.144, lo=0.0, lo_open=True, doc="water column width a, m")
+    column_height: float = _spec(0.288, lo=0.0, lo_open=True, doc="water column height, m")
     tank_width: float = _spec(0.584, lo=0.0, lo_open=True, doc="tank width, m")
     wall_height: float = _spec(0.8, lo=0.0, lo_open=True, doc="height of the side walls, m")
     lid: bool = _spec(True, doc="close the tank with a lid at wall_height")
@@ -462,6 +462,21 @@ def _check_probe_places(config: Config):
                                   f"{size!r}) reaches outside the tank")
 
 
+#: how far (in cells) a scene length may sit from a whole number of dx: round-off only
+LATTICE_TOL = 1e-6
+
+
+def _lattice_lengths(scene) -> tuple:
+    """The scene lengths the particle lattice must fill exactly (the column's width only
+    matters for a dam break; a tank at rest fills the tank)."""
+    names = ("column_height", "tank_width", "wall_height")
+    return ("column_width",) + names if scene.kind == "dam_break" else names
+
+
+def _nice(length: float) -> str:
+    return f"{length:.10g}"
+
+
 def _check_consistency(config: Config):
     s, p, sv = config.scene, config.physics, config.solver
     if s.column_width > s.tank_width:
@@ -470,8 +485,15 @@ def _check_consistency(config: Config):
     if s.column_height > s.wall_height:
         raise ConfigError(f"scene.column_height = {s.column_height!r}: must not exceed "
                           f"scene.wall_height = {s.wall_height!r}")
-    for name in ("column_width", "column_height", "tank_width", "wall_height"):
+    for name in _lattice_lengths(s):
         cells = getattr(s, name) / s.dx
+        whole = round(cells)
+        if abs(cells - whole) > LATTICE_TOL:
+            lo, hi = math.floor(cells), math.ceil(cells)
+            raise ConfigError(f"scene.{name} = {getattr(s, name)!r}: not a whole number of "
+                              f"scene.dx = {s.dx!r} ({cells:.6g} cells); the particles fill whole "
+                              f"cells, so the scene would not be the one asked for: use "
+                              f"{_nice(lo * s.dx)} or {_nice(hi * s.dx)}")
         if cells < 2:
             raise ConfigError(f"scene.{name} = {getattr(s, name)!r}: must be at least 2 dx "
                               f"(dx = {s.dx!r})")
@@ -669,6 +691,24 @@ def loads(text: str, overrides=()) -> Config:
     return from_dict(apply_overrides(_parse_toml(text, "config"), overrides))
 
 
+def at_spacing(config: Config, dx: float) -> Config:
+    """The scene of ``config`` at particle spacing ``dx``, for resolution studies: every
+    length the lattice fills (the column's width and height, the tank's width, the walls'
+    height) is rounded to the nearest whole number of ``dx`` (half to even), and a probe on
+    the right wall stays on it. A config that sets ``scene.dx`` itself must give whole cells
+    (:func:`load` refuses it otherwise); this is the explicit, named rounding. The returned
+    config holds the lengths the scene is built with."""
+    data = config.to_dict()
+    data["scene"]["dx"] = dx
+    old_width = config.scene.tank_width
+    for name in _lattice_lengths(config.scene):
+        data["scene"][name] = round(getattr(config.scene, name) / dx) * dx
+    for probe in data.get("probes", []):
+        if abs(probe["position"][0] - old_width) <= 1e-12 * max(1.0, old_width):
+            probe["position"][0] = data["scene"]["tank_width"]
+    return from_dict(data)
+
+
 def _allowed_text(f: dataclasses.Field) -> str:
     """The "allowed" column of :func:`reference_markdown` for one field."""
 
@@ -749,8 +789,9 @@ def reference_markdown() -> str:
         "",
         "Rules between keys (checked when a config is loaded, each an error naming the key):",
         "`scene.column_width` <= `scene.tank_width` and `scene.column_height` <= "
-        "`scene.wall_height`; every length of the scene spans at least 2 and at most 4000 "
-        "`scene.dx`; `solver.kappa_max` >= `physics.kappa`; `scene.wall_layers` covers the "
+        "`scene.wall_height`; every length of the scene (the column's width for a dam break, "
+        "its height, the tank's width, the walls' height) is a whole number of `scene.dx` "
+        "(the particles fill whole cells) and spans at least 2 and at most 4000 of them; `solver.kappa_max` >= `physics.kappa`; `scene.wall_layers` covers the "
         "kernel support (`wall_layers` >= 2 `kappa_max`); `sediment.bottom_layer` is 0 or at "
         "least one `scene.dx` and at most `scene.column_height`; every sediment box lies inside "
         "the water and contains a particle centre; `time.frame_interval` <= `time.t_end`; every "

@@ -137,14 +137,16 @@ def time_series(series: dict, keys, path, *, title=None):
 
 
 def validation_figure(t, x_front, h_column, a, path, *, gravity=9.81, time_shift=0.0):
-    """Front (raw and shifted by ``time_shift``) and residual column height of a dam-break
-    run against the bundled experiments, two panels on the same axes as the data."""
+    """Front (raw, and moved by ``time_shift``: the shift that aligns it at the experiment's
+    time origin, :func:`jsph.validation.aligned_front_error`) and residual column height of
+    a dam-break run against the bundled experiments, two panels on the same axes as the data."""
     plt = _plt()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
     T, Z = validation.dimensionless_front(t, x_front, a, gravity)
     ax1.plot(T, Z, lw=1.6, label="jsph (raw)")
-    if time_shift:
-        ax1.plot(T + time_shift, Z, "--", lw=1.2, label=f"jsph, T + {time_shift:g}")
+    if time_shift and np.isfinite(time_shift):
+        ax1.plot(T + time_shift, Z, "--", lw=1.2,
+                 label=f"jsph aligned at Z = {validation.ORIGIN_Z:g} (T {time_shift:+.3f})")
     for name, marker in zip(("martin_moyce_table2", "martin_moyce_fig3", "koshizuka_oka_front"), "osd"):
         T_e, Z_e = validation.load(name)
         keep = T_e <= T.max() + 0.5

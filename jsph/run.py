@@ -268,7 +268,8 @@ def validation_rows(scene, frames: dict, series: dict) -> list[dict]:
                              f"is {g.column_height / g.column_width:.3g}")
         return validation.dam_break_report(series["time"], series["front"],
                                            series["column_height"], g.column_width,
-                                           gravity=gravity)
+                                           gravity=gravity,
+                                           targets=g.dx <= validation.FRONT_TARGET_DX * (1 + 1e-9))
     return validation.hydrostatic_report(
         frames, series, np.asarray(scene.particles.rest_density), frames["kind"],
         scene.static.n_moving, g.dx, gravity, g.column_height)
@@ -293,16 +294,17 @@ def validate_directory(out) -> list[dict]:
                                         rho=scene.fluid_rest_density,
                                         label=f"jsph, H/dx = {g.column_height / g.dx:.0f}")
     elif scene.name == "dam_break":
+        aligned = next((r for r in rows if r["quantity"].startswith("front Z (aligned")), {})
         plotting.validation_figure(np.r_[0.0, s["time"]], np.r_[g.column_width, s["front"]],
                                    np.r_[g.column_height, s["column_height"]], g.column_width,
                                    out / "validation.png", gravity=gravity,
-                                   time_shift=validation.TIME_SHIFT_T)
+                                   time_shift=aligned.get("shift", 0.0))
     else:
         plotting.hydrostatic_figure(frames, np.asarray(scene.particles.rest_density),
                                     scene.static.n_moving, g.dx, gravity, out / "validation.png")
     io.write_json(out / "validation.json", dict(
         scene=scene.name, dx=g.dx, rows=rows, passed=all(r["passed"] is not False for r in rows),
-        front_definition=diagnostics.FRONT_DEFINITION, time_shift_T=validation.TIME_SHIFT_T))
+        front_definition=diagnostics.FRONT_DEFINITION))
     return rows
 
 

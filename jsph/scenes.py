@@ -194,7 +194,6 @@ def build(config: Config) -> Scene:
         mass=jnp.asarray(mass, dtype), rest_density=jnp.asarray(rest_density, dtype),
         kind=jnp.asarray(kind), acceleration=jnp.zeros((n, 2), dtype),
         time=jnp.zeros((), dtype), step=jnp.zeros((), jnp.int32))
-    # the lattice realises the column as whole cells: a = nx dx (0.144 m for 0.146 at dx 0.008)
     geometry = Geometry(column_width=_cells(width, dx) * dx,
                         column_height=_cells(s.column_height, dx) * dx,
                         tank_width=s.tank_width, wall_height=s.wall_height, dx=dx)

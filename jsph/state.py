@@ -102,7 +102,7 @@ class Params:
       shifting: Fickian shifting coefficient A (Lind et al. 2012), 0 = off.
 
     The defaults are those :func:`jsph.scenes.build` computes for the default dam break
-    (``configs/dam_break.toml``: dx = 0.008 m, H = 0.292 m).
+    (``configs/dam_break.toml``: dx = 0.008 m, H = 0.288 m).
     """
     c: jax.Array = 1.0
     beta: jax.Array = 0.95
@@ -111,9 +111,9 @@ class Params:
     gravity: jax.Array = 9.81
     courant: jax.Array = 0.1
     dt_max: jax.Array = 1.0e-3
-    relaxation_time: jax.Array = 1.5 * 0.008 / math.sqrt(2.0 * 9.81 * 0.292)
+    relaxation_time: jax.Array = 1.5 * 0.008 / math.sqrt(2.0 * 9.81 * 0.288)
     art_visc: jax.Array = 0.1
-    sound_speed: jax.Array = 10.0 * math.sqrt(2.0 * 9.81 * 0.292)
+    sound_speed: jax.Array = 10.0 * math.sqrt(2.0 * 9.81 * 0.288)
     shifting: jax.Array = 1.0
 
     def replace(self, **changes) -> "Params":

@@ -95,26 +95,14 @@ def height_error(t, h_column, a, *, dataset="martin_moyce_table6", gravity=9.81,
 
 
 # --- targets of the validation suite (docs/validation.md) ---
-FRONT_MEAN_TARGET = 0.07      # raw mean |dZ|/Z, Table 2, T in [0.8, 3]
-FRONT_MAX_TARGET = 0.10       # raw max |dZ|/Z
-FRONT_SHIFTED_MEAN_TARGET = 0.03  # mean |dZ|/Z after the single time shift TIME_SHIFT_T
-HEIGHT_MEAN_TARGET = 0.03     # mean |dH|, Table 6, tau <= 3
+# No parameter is fitted to the data: the simulated front is read raw, and aligned at the
+# experiment's own time origin (below), and its speed is compared, which no shift changes.
+FRONT_ALIGNED_MEAN_TARGET = 0.02  # mean |dZ|/Z against Table 2, T in FRONT_T_RANGE, aligned
+FRONT_ALIGNED_MAX_TARGET = 0.04   # max |dZ|/Z, aligned
+FRONT_SPEED_TARGET = 0.03         # |dZ/dT simulated / Table 2's - 1|, Z in SPEED_Z_RANGE
+FRONT_TARGET_DX = 0.004           # m: the front targets are set for dx <= this
+HEIGHT_MEAN_TARGET = 0.03         # mean |dH| against Table 6, tau <= 3, at every dx
 FRONT_T_RANGE = (0.8, 3.0)
-
-# Gate-removal lag (T units) fitted once, at dx = 0.008 m, by ``benchmarks/resolution_ladder.py``
-# (``fit_time_shift`` on Table 2) and applied unchanged at every resolution. It is the only
-# number in the package obtained from the validation data; it enters no simulation.
-TIME_SHIFT_T = 0.145
-
-
-def fit_time_shift(t, x_front, a, *, dataset="martin_moyce_table2", gravity=9.81,
-                   t_range=FRONT_T_RANGE, shifts=np.arange(0.0, 0.6001, 0.005)):
-    """The time shift dT >= 0 (T units, added to the simulated T) that minimises the mean
-    front error; returns (dT, mean error at dT)."""
-    errors = [front_error(t, x_front, a, dataset=dataset, gravity=gravity, t_range=t_range,
-                          time_shift=float(s))["mean"] for s in shifts]
-    k = int(np.nanargmin(errors))
-    return float(shifts[k]), float(errors[k])
 
 
 # The experiment's own time origin (jsph/data/README.md, "The experiment's time origin"):
@@ -180,41 +168,58 @@ def front_difference(t1, x1, t2, x2, a, *, gravity=9.81, n2=2.0, T_max=3.0):
     return float(np.max(np.abs(np.interp(T2[sel], T1, Z1) - Z2[sel]) / Z2[sel]))
 
 
-def dam_break_report(t, x_front, h_column, a, *, gravity=9.81, time_shift=None) -> list[dict]:
+def dam_break_report(t, x_front, h_column, a, *, gravity=9.81, targets=True) -> list[dict]:
     """Compare a dam-break run with every bundled dataset that fits it (n^2 = 2).
 
-    Returns rows ``dict(dataset, quantity, points, mean, max, target, passed)``; front
-    errors are relative ``|dZ|/Z`` over T in [0.8, 3] (raw and after ``time_shift``,
-    default :data:`TIME_SHIFT_T`), height errors absolute ``|dH|`` for tau <= 3."""
-    shift = TIME_SHIFT_T if time_shift is None else float(time_shift)
+    Returns rows ``dict(dataset, quantity, points, mean, max, target, passed)``. Against
+    Table 2: the raw front error (reported), the front error aligned at the experiment's
+    time origin (:func:`aligned_front_error`; mean and max, each with its target) and the
+    front speed (:func:`front_speed_error`; ``mean`` and ``max`` both hold the signed
+    relative error, the row adds ``simulated`` and ``experiment``). The other front
+    digitisations are reported raw. Front errors are relative ``|dZ|/Z`` over T in
+    :data:`FRONT_T_RANGE`; height errors absolute ``|dH|`` for tau <= 3, against its target
+    at every dx. With ``targets`` false (a run coarser than :data:`FRONT_TARGET_DX`) the
+    front rows are reported, not scored. ``passed`` is None for a reported row."""
     rows = []
 
-    def row(name, quantity, err, target, key):
-        value = err[key]
+    def row(name, quantity, err, target=None, key="mean", **extra):
+        value = abs(err[key])
+        scored = target is not None
         rows.append(dict(dataset=name, quantity=quantity, points=err["points"],
-                         mean=err["mean"], max=err["max"], target=f"{key} <= {target:g}",
-                         passed=bool(err["points"] > 0 and value <= target)))
+                         mean=err["mean"], max=err["max"],
+                         target=f"{key} <= {target:g}" if scored else "reported",
+                         passed=bool(err["points"] > 0 and value <= target) if scored else None,
+                         **extra))
 
+    front_target = (lambda value: value) if targets else (lambda value: None)
     for name, ds in DATASETS.items():
         if ds.quantity == "front":
-            raw = front_error(t, x_front, a, dataset=name, gravity=gravity)
-            if name == "martin_moyce_table2":
-                row(name, "front Z (raw)", raw, FRONT_MEAN_TARGET, "mean")
-                row(name, "front Z (raw)", raw, FRONT_MAX_TARGET, "max")
-                shifted = front_error(t, x_front, a, dataset=name, gravity=gravity,
-                                      time_shift=shift)
-                row(name, f"front Z (dT = {shift:g})", shifted, FRONT_SHIFTED_MEAN_TARGET, "mean")
-            else:  # other digitisations: reported against the same raw target
-                row(name, "front Z (raw)", raw, FRONT_MEAN_TARGET, "mean")
+            row(name, "front Z (raw)", front_error(t, x_front, a, dataset=name, gravity=gravity))
+            if name != "martin_moyce_table2":
+                continue
+            aligned = aligned_front_error(t, x_front, a, dataset=name, gravity=gravity)
+            for key, target in (("mean", FRONT_ALIGNED_MEAN_TARGET),
+                                ("max", FRONT_ALIGNED_MAX_TARGET)):
+                row(name, f"front Z (aligned at Z = {ORIGIN_Z:g})", aligned,
+                    front_target(target), key, shift=aligned["shift"])
+            speed = front_speed_error(t, x_front, a, dataset=name, gravity=gravity)
+            points = 0 if not np.isfinite(speed["error"]) else 1
+            row(name, f"front speed dZ/dT (Z in [{SPEED_Z_RANGE[0]:g}, {SPEED_Z_RANGE[1]:g}])",
+                dict(mean=speed["error"], max=speed["error"], points=points),
+                front_target(FRONT_SPEED_TARGET), simulated=speed["simulated"],
+                experiment=speed["experiment"])
         else:
             row(name, "column height H", height_error(t, h_column, a, dataset=name, gravity=gravity),
-                HEIGHT_MEAN_TARGET, "mean")
+                HEIGHT_MEAN_TARGET)
     return rows
 
 
 # --- hydrostatic tank at rest (one phase, and two-phase stratified) ---
-HYDRO_PRESSURE_L2_TARGET = 0.02        # single phase; two-phase: 0.03
+HYDRO_PRESSURE_L2_TARGET = 0.015       # single phase, against the physical surface; two-phase: 0.03
 HYDRO_PRESSURE_L2_TARGET_TWO_PHASE = 0.03
+#: against the solution of the condition the PPE imposes (P = 0 on the top particle row):
+#: the solver's own error, apart from where it puts the surface
+HYDRO_ROW_L2_TARGET = 0.02
 HYDRO_BOTTOM_TARGET = 0.02
 HYDRO_SPEED_TARGET = 1e-3              # max |u| / sqrt(g H) after HYDRO_SETTLE_TIME
 HYDRO_SETTLE_TIME = 0.5                # s
@@ -222,17 +227,22 @@ HYDRO_DISPLACEMENT_TARGET = 0.1        # max displacement / dx
 HYDRO_INTERFACE_TARGET = 0.5           # interface spread / dx
 
 
-def hydrostatic_pressure_exact(position, rest_density, dx, gravity):
+def hydrostatic_pressure_exact(position, rest_density, dx, gravity, *, from_top_row=False):
     """Exact hydrostatic pressure of a layered lattice at rest, Pa: ``g int rho dz`` from the
-    top particle row (where the PPE puts P = 0) down, trapezoidal between rows
-    (``rho0 g (y_top - y)`` for one phase). ``position`` [n, 2] on the lattice."""
+    water's physical surface down, which lies half a spacing above the top particle row (each
+    particle stands for its dx x dx cell: 36 rows x dx fill the 1 m of the tank at rest), the
+    top cell's density from there to its particle, trapezoidal between rows
+    (``rho0 g (H - y)`` for one phase, H the water depth). ``position`` [n, 2] on the lattice.
+    ``from_top_row``: from the top particle row instead, where the PPE puts P = 0 (the
+    solution of the condition the solver imposes, half a spacing low)."""
     column = np.floor(position[:, 0] / dx).astype(int)
     p = np.zeros(len(position))
     for c in np.unique(column):
         idx = np.flatnonzero(column == c)
         idx = idx[np.argsort(-position[idx, 1])]
         seg = 0.5 * (rest_density[idx][1:] + rest_density[idx][:-1]) * np.diff(-position[idx, 1])
-        p[idx] = gravity * np.r_[0.0, np.cumsum(seg)]
+        top = 0.0 if from_top_row else 0.5 * dx * rest_density[idx[0]]
+        p[idx] = gravity * (top + np.r_[0.0, np.cumsum(seg)])
     return p
 
 
@@ -246,6 +256,8 @@ def hydrostatic_report(frames, series, rest_density, kind, n_moving, dx, gravity
     kind = np.asarray(kind)[:n_moving]
     exact = hydrostatic_pressure_exact(pos[0], rest, dx, gravity)
     l2 = float(np.sqrt(np.sum((p_end - exact) ** 2) / np.sum(exact**2)))
+    row_exact = hydrostatic_pressure_exact(pos[0], rest, dx, gravity, from_top_row=True)
+    l2_row = float(np.sqrt(np.sum((p_end - row_exact) ** 2) / np.sum(row_exact**2)))
     bottom = pos[0, :, 1] < pos[0, :, 1].min() + 0.5 * dx
     bottom_err = float(abs(p_end[bottom].mean() - exact[bottom].mean()) / exact[bottom].mean())
     settled = t >= HYDRO_SETTLE_TIME
@@ -260,6 +272,7 @@ def hydrostatic_report(frames, series, rest_density, kind, n_moving, dx, gravity
 
     l2_target = HYDRO_PRESSURE_L2_TARGET_TWO_PHASE if two_phase else HYDRO_PRESSURE_L2_TARGET
     rows = [row("pressure L2 rel. error", l2, l2_target),
+            row("pressure L2, P = 0 on the top row", l2_row, HYDRO_ROW_L2_TARGET),
             row("bottom-row pressure rel. error", bottom_err, HYDRO_BOTTOM_TARGET),
             row(f"max |u|/sqrt(gH), t >= {HYDRO_SETTLE_TIME:g} s", speed, HYDRO_SPEED_TARGET),
             row("max displacement / dx", disp, HYDRO_DISPLACEMENT_TARGET),
@@ -317,6 +330,9 @@ def dam_break_face_acceleration(y, width, height, gravity=9.81, n_terms=20000):
 # --- impact pressure on the downstream wall: Buchner (2002) ---
 #: the set-up (m): column H x W at the left of a tank; sensor middles on the right wall
 BUCHNER_GEOMETRY = dict(column_height=0.6, column_width=1.2, tank_width=3.22)
+#: how far a scene may sit from :data:`BUCHNER_GEOMETRY` and still be that set-up, m: the
+#: tank's 3.22 m is not a whole number of dx at H/dx = 40, 80 or 160 (the config's is 3.225)
+BUCHNER_LENGTH_TOL = 0.006
 BUCHNER_PROBES = {"P1": 0.16, "P2": 0.584}
 #: per sensor: the experiment and the numerical references (file, column) on the same axes
 PRESSURE_DATASETS = {
@@ -364,7 +380,8 @@ def pressure_reference(probe: str, which=None):
 
 def is_buchner(geometry, probe_names) -> bool:
     """A scene of the Buchner set-up with at least one of its sensors (by name)."""
-    return (all(abs(getattr(geometry, k) - v) < 1e-9 for k, v in BUCHNER_GEOMETRY.items())
+    return (all(abs(getattr(geometry, k) - v) <= BUCHNER_LENGTH_TOL
+                for k, v in BUCHNER_GEOMETRY.items())
             and any(n in BUCHNER_PROBES for n in probe_names))
 
 

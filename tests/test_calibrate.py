@@ -11,7 +11,7 @@ from conftest import load_benchmark
 from jsph import calibrate, config, rollout, scenes
 
 ROOT = Path(__file__).resolve().parents[1]
-SEDIMENT = ["scene.dx=0.016", "solver.neighbor_capacity=64"]
+SEDIMENT = ["scene.dx=0.016", "scene.tank_width=0.576", "solver.neighbor_capacity=64"]
 
 
 @pytest.fixture(scope="module")
@@ -97,6 +97,7 @@ def test_synthetic_recovery_of_c_from_the_sediment_centroid(scene):
     assert result.fitted["c"] == pytest.approx(2.65, abs=0.03)
 
 
+@pytest.mark.slow  # 30-40 s; the main list's regrowth stays in the default tier
 def test_fit_regrows_short_lists_and_horizon_and_redoes_the_iteration(scene):
     """A fit started with a neighbour list too small (24 slots; the rollout needs 32) and a
     horizon too short (40 steps; 0.05 s takes 51) grows both at once (one re-allocation:
@@ -167,7 +168,7 @@ def test_calibrate_cli_refuses_bad_input_and_writes_nothing(tmp_path, capsys, ov
 @pytest.mark.parametrize("overrides, message", [
     (['solver.free_surface="hard"'], "beta has no gradient with the hard free-surface"),
     (["calibrate.observables=['front','column_height']"], "observes the front only"),
-    (["scene.column_height=0.2"], "a column twice as high as wide"),
+    (["scene.column_height=0.192"], "a column twice as high as wide"),
     (["time.t_end=0.2"], "the Martin & Moyce points need the run to t ="),
     (["solver.kappa_max=1.4"], "exceeds solver.kappa_max = 1.4"),
 ])

@@ -37,6 +37,44 @@ def test_bad_config_names_the_field(text, field):
     assert field in message and "\n" not in message
 
 
+@pytest.mark.parametrize("text, field, nearest", [
+    ("[scene]\ncolumn_width = 0.146", "scene.column_width", "use 0.144 or 0.152"),
+    ("[scene]\ncolumn_height = 0.292", "scene.column_height", "use 0.288 or 0.296"),
+    ("[scene]\ndx = 0.016", "scene.tank_width", "use 0.576 or 0.592"),
+    ("[scene]\nkind = \"hydrostatic\"\ndx = 0.03\ncolumn_height = 0.3\ntank_width = 0.3\n"
+     "wall_height = 0.5", "scene.wall_height", "use 0.48 or 0.51"),
+])
+def test_a_scene_length_off_the_lattice_is_an_error(text, field, nearest):
+    """The particles fill whole cells of dx: a length that is not a whole number of dx would
+    build another scene than the one asked for (it used to be rounded, silently)."""
+    with pytest.raises(config.ConfigError) as err:
+        config.loads(text)
+    message = str(err.value)
+    assert field in message and "whole number" in message and nearest in message
+
+
+def test_a_hydrostatic_tank_ignores_the_column_width():
+    """The tank at rest fills the tank: its column_width (unused) need not fit the lattice."""
+    cfg = config.loads("[scene]\nkind = \"hydrostatic\"\ndx = 0.03\ncolumn_width = 0.1\n"
+                       "column_height = 0.3\ntank_width = 0.3\nwall_height = 0.51")
+    assert cfg.scene.column_width == 0.1
+
+
+def test_at_spacing_rounds_to_whole_cells_and_keeps_wall_probes_on_the_wall():
+    """config.at_spacing, the named rounding of resolution studies: lengths to whole cells
+    of the new dx, a probe on the right wall moved with it, the scene built as written."""
+    from jsph import scenes
+    buchner = config.load(ROOT / "configs" / "dam_break_buchner.toml")
+    coarse = config.at_spacing(buchner, 0.035)
+    s = coarse.scene
+    assert s.dx == 0.035 and s.column_width == pytest.approx(1.19)  # 34 cells
+    assert s.tank_width == pytest.approx(3.22) and s.wall_height == pytest.approx(2.03)
+    assert all(p.position[0] == s.tank_width for p in coarse.probes)
+    geometry = scenes.build(coarse).geometry
+    assert geometry.column_width == pytest.approx(s.column_width)
+    assert config.at_spacing(buchner, buchner.scene.dx) == buchner
+
+
 @pytest.mark.parametrize("override", ["physics.beta", "beta=0.9", "physics.beta=", "a.b.c=1",
                                       "physics.beta=[1,"])
 def test_bad_override_is_rejected(override):

@@ -93,6 +93,7 @@ def test_neighbour_overflow_reallocates_and_redoes_the_chunk():
 
 
 
+@pytest.mark.slow  # 30-40 s; the main list's regrowth stays in the default tier
 def test_side_wall_list_overflow_reallocates_only_those_lists():
     """Too few side-wall pair slots set their own fault bit; the rollout grows the side-wall
     lists (not the neighbour list) and redoes the chunk, and the result equals a run that had

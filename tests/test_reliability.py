@@ -25,7 +25,7 @@ from jsph import io, rollout
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = str(ROOT / "configs" / "dam_break.toml")
-SMALL = ["--set", "scene.dx=0.016", "--set", "time.frame_interval=0.02", "--set", "output.vtk=false",
+SMALL = ["--set", "scene.dx=0.016", "--set", "scene.tank_width=0.576", "--set", "time.frame_interval=0.02", "--set", "output.vtk=false",
          "--set", "output.snapshot_times=[0.0, 0.2]", "--no-progress"]
 T_END = 0.4  # s, the reference run
 
@@ -181,7 +181,7 @@ def test_numerical_fault_keeps_the_last_good_frame_and_is_not_resumed(tmp_path, 
 
 def _scene(extra=""):
     return jsph.build_scene(jsph.loads_config(
-        "[scene]\ndx = 0.016\n[time]\nframe_interval = 0.002\n" + extra))
+        "[scene]\ndx = 0.016\ntank_width = 0.576\n[time]\nframe_interval = 0.002\n" + extra))
 
 
 def test_particle_leaving_the_domain_is_a_fault_not_dropped():

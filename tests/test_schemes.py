@@ -11,7 +11,7 @@ import jsph
 from conftest import simulate_config
 from jsph import config, rollout, scenes, schemes, state, validation
 
-SMALL = ("scene.dx=0.016", "time.frame_interval=0.01")
+SMALL = ("scene.dx=0.016", "scene.tank_width=0.576", "time.frame_interval=0.01")
 
 
 def test_every_scheme_name_has_stages():

@@ -14,7 +14,7 @@ from jsph.state import SEDIMENT
 from jsph.step import phase_properties
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["scene.dx=0.016", "time.frame_interval=0.05"]
+SMALL = ["scene.dx=0.016", "scene.tank_width=0.576", "time.frame_interval=0.05"]
 
 
 def _run(path, overrides, t_end):

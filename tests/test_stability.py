@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import load_benchmark, simulate_config
-from jsph import batch, config, rollout
+from jsph import batch, config
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the neighbourhood of the default a user would choose (the stability issue), one factor at a
@@ -19,9 +19,10 @@ NEIGHBOURHOOD = [{}, {"courant": 0.05}, {"courant": 0.2}, {"beta": 0.9}, {"beta"
 def _neighbourhood(dx):
     """Every member of NEIGHBOURHOOD on the sediment dam break (c = 2.65 by default) to 2 s,
     one batch per Courant number (their step counts differ by 4x): ``[(label, traj)]``."""
-    cfg = config.load(ROOT / "configs" / "dam_break_sediment.toml",
-                      [f"scene.dx={dx!r}", "time.t_end=2.0", "time.frame_interval=0.1",
-                       "solver.kappa_max=1.5", "output.snapshot_times=[]"])
+    cfg = config.at_spacing(config.load(ROOT / "configs" / "dam_break_sediment.toml",
+                                        ["time.t_end=2.0", "time.frame_interval=0.1",
+                                         "solver.kappa_max=1.5", "output.snapshot_times=[]"]),
+                            dx)
     default = {"c": cfg.physics.c, "courant": cfg.time.courant, "beta": cfg.physics.beta,
                "kappa": cfg.physics.kappa}
     points = [{**default, **change} for change in NEIGHBOURHOOD]
@@ -66,13 +67,16 @@ def test_courant_0_2_gets_the_skin_its_steps_need():
     0.2 tripped the skin check in the first impact (t = 0.28 s) with the fixed 0.5 dx skin --
     advection 0.2 dx plus the 0.1 dx shifting cap leave no margin under half the skin. The
     skin now follows the Courant number (jsph.scenes.skin_in_dx: 0.75 dx here) and the run goes
-    through the impact (the map: every Courant 0.2 and 0.4 run at dx = 0.008 m completes 2 s)."""
+    through the impact (the map: every Courant 0.2 and 0.4 run at dx = 0.008 m completes 2 s):
+    its largest step moves a particle further than half the old skin (0.25 dx), and less than
+    half the new one."""
     run = ["time.courant=0.2", "time.frame_interval=0.05"]
     scene, _, traj = simulate_config("dam_break.toml", run, t_end=0.35)
-    assert scene.static.skin == pytest.approx(0.75 * scene.static.dx)
+    dx = scene.static.dx
+    assert scene.static.skin == pytest.approx(0.75 * dx)
     assert traj.fault == 0 and traj.completed, traj.fault_message
-    _, _, narrow = simulate_config("dam_break.toml", run + ["solver.skin=0.5"], t_end=0.35)
-    assert narrow.fault & rollout.FAULT_SKIN and 0.2 < float(narrow.final.time) < 0.35
+    largest = float(np.max(traj.series["max_displacement"]))
+    assert 0.25 * dx < largest < 0.5 * scene.static.skin
 
 
 def test_stability_map_plan_holds_every_line_and_plane():

@@ -129,7 +129,7 @@ def test_soft_width_is_the_configured_one():
     """``solver.soft_width`` reaches the step: a wider sigmoid is less sure of the top row
     and puts more weight on the row below (the lattice of ``block``)."""
     assert scenes.build(config.loads('[solver]\nfree_surface = "soft"\nsoft_width = 0.05\n'
-                                     '[scene]\ndx = 0.016')).static.soft_width == 0.05
+                                     '[scene]\ndx = 0.016\ntank_width = 0.576')).static.soft_width == 0.05
     pairs, sigma, sigma0, interior, i, j, m = block(1.3)
     narrow, wide = (np.asarray(surface.indicator(sigma, sigma0, BETA, mode="soft", width=w))
                     for w in (0.01, 0.05))

@@ -16,7 +16,7 @@ from jsph import batch, cli, config, rollout, scenes
 
 ROOT = Path(__file__).resolve().parents[1]
 SEDIMENT = ROOT / "configs" / "dam_break_sediment.toml"
-SMALL = ["scene.dx=0.016", "time.frame_interval=0.01"]
+SMALL = ["scene.dx=0.016", "scene.tank_width=0.576", "time.frame_interval=0.01"]
 #: a member with this Courant number and dt_max is thrown out of its skin at t = 0.065 s
 FAULTY = dict(courant=5.0, dt_max=1e-2)
 
@@ -100,7 +100,7 @@ SHARDED = textwrap.dedent("""
     jax.config.update("jax_num_cpu_devices", 4)
     import numpy as np
     from jsph import batch, config
-    cfg = config.load(sys.argv[1], ["scene.dx=0.016", "time.frame_interval=0.01"])
+    cfg = config.load(sys.argv[1], ["scene.dx=0.016", "scene.tank_width=0.576", "time.frame_interval=0.01"])
     scene, params, particles, labels = batch.members(cfg, {"c": [1.0, 2.0, 3.0], "beta": [0.9, 0.95]})
     runs = [batch.sweep(scene, params, t_end=0.05, particles=particles, progress=False,
                         devices=devices) for devices in (jax.devices(), jax.devices()[:1])]
@@ -131,7 +131,7 @@ def _cli(*args):
 
 def test_sweep_command_writes_every_member(tmp_path):
     out = tmp_path / "sw"
-    code = _cli("sweep", SEDIMENT, "--param", "c=1,2.65", "--set", "scene.dx=0.016",
+    code = _cli("sweep", SEDIMENT, "--param", "c=1,2.65", "--set", "scene.dx=0.016", "--set", "scene.tank_width=0.576",
                 "--set", "time.t_end=0.03", "--out", out, "--no-progress")
     assert code == 0
     report = json.loads((out / "sweep.json").read_text())
@@ -141,7 +141,7 @@ def test_sweep_command_writes_every_member(tmp_path):
         assert m["params"] == {"c": c} and m["stable"] and m["status"] == "completed"
         assert m["front"][0][0] == 0.0 and m["front"][-1][0] == pytest.approx(0.03)
         assert len(m["sediment_front"]) == len(m["front"]) and m["wall_time_s"] > 0
-    own = scenes.build(config.load(SEDIMENT, ["scene.dx=0.016", "physics.c=2.65"]))
+    own = scenes.build(config.load(SEDIMENT, ["scene.dx=0.016", "scene.tank_width=0.576", "physics.c=2.65"]))
     _, alone = rollout.simulate(own, t_end=0.03, progress=False)
     np.testing.assert_allclose(np.asarray(report["members"][1]["front"])[-1, 1],
                                alone.series["front"][-1], rtol=0, atol=1e-6)
