@@ -84,18 +84,26 @@ def _simulate(scene, t_end=None):
 def tank_convergence(depths=TANK_DEPTHS, t_end=TANK_CONVERGENCE_T_END) -> dict:
     """The tank at rest at dx = H/n for each n of ``depths`` to ``t_end``: the pressure L2
     against the physical surface and against the P = 0 row, and the bed row's error."""
-    from jsph import run as run_mod
+    from jsph import kernels, run as run_mod
     runs = []
     for n in depths:
         scene = _scene("hydrostatic.toml", [f"time.t_end={t_end!r}"], dx=1.0 / n)
         final, traj, seconds = _simulate(scene)
         rows = {r["quantity"]: r["mean"] for r in
                 run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)}
-        runs.append(dict(cells=n, dx=scene.geometry.dx, n_moving=scene.static.n_moving,
+        m, dx = scene.static.n_moving, scene.geometry.dx
+        y = np.asarray(final.position)[:m, 1]
+        y0 = np.asarray(scene.particles.position)[:m, 1]
+        bulk = (y0 > 3 * dx) & (y0 < scene.geometry.column_height - 3 * dx)  # 3 rows off both ends
+        rho_g = float(scene.particles.rest_density[0]) * float(scene.params.gravity)
+        slope = -float(np.polyfit(y[bulk], np.asarray(final.pressure)[:m][bulk], 1)[0]) / rho_g
+        moment = float(kernels.lattice_gradient_moment(float(scene.params.kappa) * dx, dx))
+        runs.append(dict(cells=n, dx=dx, n_moving=m,
                          t_end=float(final.time), fault=traj.fault_message or None,
                          l2=rows["pressure L2 rel. error"],
                          l2_row=rows["pressure L2, P = 0 on the top row"],
-                         bed=rows["bottom-row pressure rel. error"], wall_time_s=seconds))
+                         bed=rows["bottom-row pressure rel. error"], slope=slope,
+                         gradient_moment=moment, wall_time_s=seconds))
     return dict(config="configs/hydrostatic.toml", runs=runs)
 
 
@@ -214,16 +222,21 @@ def _order(coarse: float, fine: float, coarse_dx: float, fine_dx: float) -> str:
 
 def tank_convergence_md(r: dict) -> str:
     lines = ["| H/dx | moving particles | L2 vs the physical surface | order | "
-             "L2 vs the P = 0 row | bed row | status |", "|---|---|---|---|---|---|---|"]
+             "L2 vs the P = 0 row | bed row | bulk slope / (rho g) | 1 / M | status |",
+             "|---|---|---|---|---|---|---|---|---|"]
     prev = None
     for row in r["runs"]:
         order = "-" if prev is None else _order(prev["l2"], row["l2"], prev["dx"], row["dx"])
         status = "completed" if row["fault"] is None else row["fault"]
         lines.append(f"| {row['cells']} | {row['n_moving']} | {100 * row['l2']:.2f} % | {order} | "
-                     f"{100 * row['l2_row']:.2f} % | {100 * row['bed']:.2f} % | {status} |")
+                     f"{100 * row['l2_row']:.2f} % | {100 * row['bed']:.2f} % | "
+                     f"{row['slope']:.4f} | {1.0 / row['gradient_moment']:.4f} | {status} |")
         prev = row
     return ("\n".join(lines) + f"\n\n`{r['config']}` at each dx to "
-            f"t = {r['runs'][0]['t_end']:.3g} s, float32; the errors of the last frame. Written by "
+            f"t = {r['runs'][0]['t_end']:.3g} s, float32; the errors of the last frame. Bulk slope: "
+            "a straight fit of the pressure against y, three rows off the bed and the surface. "
+            "M: `jsph.kernels.lattice_gradient_moment`, the difference-form gradient of a linear "
+            "field on the full lattice over the exact one. Written by "
             "`benchmarks/validation_report.py`.\n")
 
 

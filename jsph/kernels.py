@@ -66,3 +66,15 @@ def lattice_number_density(h, dx, layers: int = 4):
     gx, gy = jnp.meshgrid(idx, idx)
     r = jnp.sqrt(gx**2 + gy**2) * dx
     return jnp.sum(w(r, h))
+
+
+def lattice_gradient_moment(h, dx, layers: int = 4):
+    """``M = sum_b V_b (x_b - x_a) dW/dx_a`` on a full square lattice (``V_b = dx^2``): the
+    factor by which the difference-form gradient ``sum_b V_b (P_b - P_a) grad_a W_ab`` of a
+    linear field is off on the lattice (1 for the exact kernel integral; 1.0105 at
+    h = 1.3 dx, so a tank at rest settles to a pressure slope of rho g / M).
+    ``layers`` must cover the support: ``layers * dx >= 2 h``."""
+    idx = jnp.arange(-layers, layers + 1, dtype=jnp.result_type(h, float))
+    gx, gy = jnp.meshgrid(idx, idx)
+    r_ab = -jnp.stack([gx.ravel(), gy.ravel()], axis=-1) * dx  # r_a - r_b, a at the origin
+    return jnp.sum(-r_ab[:, 0] * grad_w(r_ab, h)[:, 0]) * dx * dx

@@ -245,3 +245,21 @@ def test_lattice_number_density_differentiable_in_h():
             g = float(jax.jit(jax.grad(f))(jnp.asarray(h)))
             assert np.isfinite(g)
             np.testing.assert_allclose(g, fd, rtol=1e-6)
+
+
+# ---------------------------------------------------------------- lattice gradient moment
+
+def test_lattice_gradient_moment_is_the_gradient_of_a_linear_field_and_tends_to_one():
+    """kernels.lattice_gradient_moment equals the difference-form gradient of P = x summed
+    explicitly over the lattice, is off by about 1 % at h = 1.3 dx (what the tank at rest's
+    pressure slope shows, tests/test_validation.py) and tends to 1 as h/dx grows."""
+    dx = 1.0
+    i, j = np.meshgrid(np.arange(-8, 9), np.arange(-8, 9))
+    r_b = np.stack([i.ravel(), j.ravel()], axis=1).astype(float) * dx
+    for kappa in (1.3, 3.0):
+        grad = np.asarray(kernels.grad_w(jnp.asarray(-r_b), kappa * dx))  # grad_a W, a at 0
+        explicit = np.sum(dx * dx * r_b[:, 0] * grad[:, 0])  # sum V_b (P_b - P_a) dW/dx_a
+        moment = float(kernels.lattice_gradient_moment(kappa * dx, dx, layers=8))
+        assert moment == pytest.approx(explicit, rel=1e-5)
+    assert abs(float(kernels.lattice_gradient_moment(1.3, 1.0)) - 1.0) > 0.005
+    assert abs(float(kernels.lattice_gradient_moment(3.0, 1.0, layers=8)) - 1.0) < 5e-4

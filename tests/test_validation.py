@@ -73,12 +73,16 @@ def test_tank_pressure_converges_to_the_physical_surface():
     """The tank at rest at H/18 and H/36 to 1 s (benchmarks/validation_report.py's
     tank-convergence): against the physical surface the pressure L2 falls at least 1.5x per
     halving of dx (measured 1.7x: the half spacing of surface halves, a ~1 % rest does not),
-    and against the P = 0 row the PPE imposes it stays within its 2 % target at both."""
+    and against the P = 0 row the PPE imposes it stays within its 2 % target at both. The rest
+    is the kernel's lattice gradient moment M: the bulk pressure slope is rho g / M to 0.2 %
+    at both resolutions (measured 0.9895 against 1/M = 0.9896)."""
     runs = load_benchmark("validation_report").tank_convergence(depths=(18, 36))["runs"]
     coarse, fine = runs
     assert coarse["fault"] is None and fine["fault"] is None
     assert fine["l2"] * 1.5 <= coarse["l2"]
     assert max(coarse["l2_row"], fine["l2_row"]) < validation.HYDRO_ROW_L2_TARGET
+    for run in runs:
+        assert abs(run["slope"] * run["gradient_moment"] - 1.0) < 2e-3
 
 
 @pytest.mark.slow
