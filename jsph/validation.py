@@ -191,7 +191,6 @@ def dam_break_report(t, x_front, h_column, a, *, gravity=9.81, targets=True) -> 
                          passed=bool(err["points"] > 0 and value <= target) if scored else None,
                          **extra))
 
-    front_target = (lambda value: value) if targets else (lambda value: None)
     for name, ds in DATASETS.items():
         if ds.quantity == "front":
             row(name, "front Z (raw)", front_error(t, x_front, a, dataset=name, gravity=gravity))
@@ -201,12 +200,12 @@ def dam_break_report(t, x_front, h_column, a, *, gravity=9.81, targets=True) -> 
             for key, target in (("mean", FRONT_ALIGNED_MEAN_TARGET),
                                 ("max", FRONT_ALIGNED_MAX_TARGET)):
                 row(name, f"front Z (aligned at Z = {ORIGIN_Z:g})", aligned,
-                    front_target(target), key, shift=aligned["shift"])
+                    target if targets else None, key, shift=aligned["shift"])
             speed = front_speed_error(t, x_front, a, dataset=name, gravity=gravity)
             points = 0 if not np.isfinite(speed["error"]) else 1
             row(name, f"front speed dZ/dT (Z in [{SPEED_Z_RANGE[0]:g}, {SPEED_Z_RANGE[1]:g}])",
                 dict(mean=speed["error"], max=speed["error"], points=points),
-                front_target(FRONT_SPEED_TARGET), simulated=speed["simulated"],
+                FRONT_SPEED_TARGET if targets else None, simulated=speed["simulated"],
                 experiment=speed["experiment"])
         else:
             row(name, "column height H", height_error(t, h_column, a, dataset=name, gravity=gravity),
