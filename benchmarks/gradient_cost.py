@@ -35,7 +35,7 @@ def worker(config_path: str, overrides: list, t_end: float, mode: str, repeats: 
     import jax.numpy as jnp
     import numpy as np
 
-    from jsph import WALL, calibrate, config, rollout, scenes
+    from jsph import WALL, calibrate, config, rollout, scenes, xla
     cfg = config.load(config_path, overrides + [f"time.t_end={t_end!r}"])
     scene = scenes.build(cfg)
     _, traj = rollout.simulate(scene, progress=False)  # sizes lists and horizon
@@ -49,7 +49,7 @@ def worker(config_path: str, overrides: list, t_end: float, mode: str, repeats: 
         mean_x = jnp.sum(jnp.where(water, final.position[:, 0], 0.0)) / jnp.sum(water)
         return mean_x + records["front"][-1], jnp.bitwise_or.reduce(faults)
 
-    fn = jax.jit(loss if mode == "forward" else jax.value_and_grad(loss, has_aux=True))
+    fn = xla.jit(loss if mode == "forward" else jax.value_and_grad(loss, has_aux=True))
     start = time.perf_counter()
     out = fn(scene.params)
     jax.block_until_ready(out)

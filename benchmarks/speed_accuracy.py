@@ -109,7 +109,7 @@ def scaling(sizes, repeats: int = 20) -> list[dict]:
     particles (the tank at rest of configs/hydrostatic.toml, square, at its own dx)."""
     import jax
 
-    from jsph import config, neighbors, schemes, scenes
+    from jsph import config, neighbors, schemes, scenes, xla
     from jsph import step as stepmod
     from jsph.physics import ppe
     out = []
@@ -125,7 +125,7 @@ def scaling(sizes, repeats: int = 20) -> list[dict]:
         scheme = schemes.get(st.scheme)
         walls = scheme.walls(st)
 
-        @jax.jit
+        @xla.jit
         def hundred(p):
             nb = neighbors.build(p.position, n_rows=st.n_moving, cutoff=st.cutoff, grid=grid,
                                  capacity=st.capacity, cell_capacity=st.cell_capacity)
@@ -133,9 +133,10 @@ def scaling(sizes, repeats: int = 20) -> list[dict]:
             pred = stepmod.predict(p, nb, prm, st, dt)
             state = stepmod.predicted_state(pred, p, nb, prm, st, scheme, walls)
             w = state.walls
-            matvec, _, _ = ppe.operator(state.pairs, density=state.density, mass=pred.mass,
-                                        dirichlet=state.surface.dirichlet, image=w.image,
-                                        wall_volume=w.wall_volume, wall_density=w.wall_density)
+            matvec = ppe.operator(state.pairs, density=state.density, mass=pred.mass,
+                                  dirichlet=state.surface.dirichlet, image=w.image,
+                                  wall_volume=w.wall_volume, wall_density=w.wall_density,
+                                  support_capacity=st.support_capacity)[0]
             q0 = p.pressure[:st.n_moving]
             return jax.lax.fori_loop(0, 100, lambda i, q: q + 1e-9 * matvec(q), q0)
 

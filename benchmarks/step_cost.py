@@ -8,58 +8,94 @@ Each variant is a comma-separated list of ``--set`` overrides of ``configs/dam_b
 free surface (``solver.free_surface="soft"``, the differentiable indicator) and the
 divergence-free source (``solver.source="divergence_free"``). Every variant runs
 ``N_STEPS`` (default 300) steps of the dam break from t = 0 under
-``jax.jit(rollout.unroll)``; the first call (compile + run) is reported separately and the
+``jsph.jit(rollout.unroll)``; the first call (compile + run) is reported separately and the
 run time is the median of ``REPEATS`` (default 3) further calls. Prints ms per step, CG
 iterations per step and the ratio to the first variant, writes them with the machine
 (``platform``, CPU count, load average, JAX backend) to ``docs/step_cost.json`` and
 replaces the table between ``<!-- speed:start -->`` and ``<!-- speed:end -->`` in docs/performance.md
 (``--render`` rewrites the block from the JSON without running).
+
+``--against REV`` puts the default configuration run by the code of git revision REV first
+(the package as of REV, imported under another name into the same process), so that a
+change to the step is measured before and after on the same machine at the same time; the
+repeats of all rows are interleaved, round by round, so that a machine whose speed drifts
+affects every row alike.
 """
 import argparse
+import importlib
+import io
 import json
 import os
 import platform
 import statistics
 import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
 
 import jax
 import numpy as np
 
-from jsph import config, rollout, scenes
+import jsph
 from jsph.io import write_marker_block
 
 ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = ["", 'solver.free_surface="soft"', 'solver.source="divergence_free"']
 
 
-def time_unroll(static, particles, params, n_steps: int, repeats: int):
-    """``jax.jit(rollout.unroll)`` of ``n_steps``: ``(first call s, median of repeats s,
-    records, OR of the fault words)``; the first call compiles."""
-    run = jax.jit(lambda p, q: rollout.unroll(static, p, q, n_steps, checkpoint=False))
+def compiled_unroll(pkg, static, particles, params, n_steps: int):
+    """``pkg.jit(pkg.rollout.unroll)`` of ``n_steps`` (``jax.jit`` for a package without
+    ``jit``), called once: ``(run, first call s, records, OR of the fault words)``."""
+    jit = getattr(pkg, "jit", jax.jit)
+    run = jit(lambda p, q: pkg.rollout.unroll(static, p, q, n_steps, checkpoint=False))
     t0 = time.perf_counter()
     _, records, faults = jax.block_until_ready(run(particles, params))
     first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(run(particles, params))
-        times.append(time.perf_counter() - t0)
-    return first, statistics.median(times), records, int(np.bitwise_or.reduce(np.asarray(faults)))
+    return run, first, records, int(np.bitwise_or.reduce(np.asarray(faults)))
 
 
-def measure(overrides, n_steps, repeats):
+def timed(run, particles, params) -> float:
+    t0 = time.perf_counter()
+    jax.block_until_ready(run(particles, params))
+    return time.perf_counter() - t0
+
+
+def time_unroll(static, particles, params, n_steps: int, repeats: int):
+    """``jsph.jit(rollout.unroll)`` of ``n_steps``: ``(first call s, median of repeats s,
+    records, OR of the fault words)``; the first call compiles."""
+    run, first, records, word = compiled_unroll(jsph, static, particles, params, n_steps)
+    times = [timed(run, particles, params) for _ in range(repeats)]
+    return first, statistics.median(times), records, word
+
+
+def prepare(pkg, overrides, n_steps):
+    """Build and compile one row: ``(run, scene, info)`` (info without the timing)."""
     # a fixed-length unroll cannot re-allocate the neighbour list: give it room up front
-    scene = scenes.build(config.load(ROOT / "configs" / "dam_break.toml",
-                                     ["solver.neighbor_capacity=64", *overrides]))
-    first, median, records, word = time_unroll(scene.static, scene.particles, scene.params,
-                                               n_steps, repeats)
-    assert word == 0, f"{overrides}: fault word {word} ({rollout.describe_fault(word)})"
-    return dict(first_call_s=first, run_s=median,
-                cg_per_step=float(np.mean(np.asarray(records["cg_iterations"]))),
-                n_particles=int(scene.static.n), n_moving=int(scene.static.n_moving),
-                dx=scene.geometry.dx, dtype=scene.static.dtype)
+    scene = pkg.scenes.build(pkg.config.load(ROOT / "configs" / "dam_break.toml",
+                                             ["solver.neighbor_capacity=64", *overrides]))
+    run, first, records, word = compiled_unroll(pkg, scene.static, scene.particles,
+                                                scene.params, n_steps)
+    assert word == 0, f"{overrides}: fault word {word} ({pkg.rollout.describe_fault(word)})"
+    return run, scene, dict(first_call_s=first,
+                            cg_per_step=float(np.mean(np.asarray(records["cg_iterations"]))),
+                            n_particles=int(scene.static.n),
+                            n_moving=int(scene.static.n_moving), dx=scene.geometry.dx,
+                            dtype=scene.static.dtype)
+
+
+def baseline_package(rev: str):
+    """The ``jsph`` package as of git revision ``rev``, imported as ``jsph_baseline`` from a
+    temporary copy (its imports are relative, so it runs beside the working tree's)."""
+    archive = subprocess.run(["git", "archive", rev, "jsph"], cwd=ROOT, capture_output=True,
+                             check=True).stdout
+    where = Path(tempfile.mkdtemp(prefix="jsph_baseline_"))
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(where, filter="data")
+    (where / "jsph").rename(where / "jsph_baseline")
+    sys.path.insert(0, str(where))
+    return importlib.import_module("jsph_baseline")
 
 
 def machine() -> dict:
@@ -80,6 +116,8 @@ def table(result) -> str:
     lines = ["| variant | ms/step | CG iterations/step | ratio |", "|---|---|---|---|"]
     for r in rows:
         name = "default" if not r["variant"] else "`" + r["variant"].replace(",", "`, `") + "`"
+        if r.get("code"):
+            name += f", code of {r['code']}"
         lines.append(f"| {name} | {r['ms_per_step']:.1f} | {r['cg_per_step']:.1f} | "
                      f"{r['ratio']:.2f} |")
     first = rows[0]
@@ -89,7 +127,7 @@ def table(result) -> str:
     return ("\n".join(lines) + f"\n\n{result['n_steps']} dam-break steps from t = 0 at "
             f"dx = {first['dx']:g} m ({first['n_moving']} moving of {first['n_particles']} "
             f"particles, {first['dtype']}), median of {result['repeats']} runs after compilation, "
-            f"one process; JAX {m['jax']} on {device} ({m['processor']}, {m['cpu_count']} "
+            f"one process, the rows' runs interleaved, ratio to the first row; JAX {m['jax']} on {device} ({m['processor']}, {m['cpu_count']} "
             f"CPUs{load}), commit {m['commit']}. Written by "
             "`benchmarks/step_cost.py` (also `docs/step_cost.json`).\n")
 
@@ -102,6 +140,8 @@ def main():
     ap.add_argument("variants", nargs="*", default=None)
     ap.add_argument("--doc", default=str(ROOT / "docs" / "performance.md"))
     ap.add_argument("--json", default=str(ROOT / "docs" / "step_cost.json"))
+    ap.add_argument("--against", metavar="REV",
+                    help="first row: the default run by the code of git revision REV")
     ap.add_argument("--render", action="store_true",
                     help="rewrite the docs block from the JSON; run nothing")
     args = ap.parse_args()
@@ -110,15 +150,29 @@ def main():
         return
     variants = args.variants or VARIANTS
     result = dict(n_steps=args.n_steps, repeats=args.repeats, machine=machine(), variants=[])
+    rows = []
+    if args.against:
+        rev = subprocess.run(["git", "rev-parse", "--short", args.against], cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout.strip()
+        rows.append((baseline_package(rev), "", rev))
+    rows += [(jsph, v, None) for v in variants]
+    prepared = []
+    for pkg, v, code in rows:
+        run, scene, info = prepare(pkg, [o for o in v.split(",") if o], args.n_steps)
+        prepared.append((run, scene, dict(info, variant=v, code=code, times=[])))
+    for _ in range(args.repeats):  # interleaved: a drifting machine affects every row alike
+        for run, scene, info in prepared:
+            info["times"].append(timed(run, scene.particles, scene.params))
     print(f"{'variant':60s} {'first call s':>12s} {'ms/step':>8s} {'CG/step':>8s} {'ratio':>6s}")
     base = None
-    for v in variants:
-        r = measure([o for o in v.split(",") if o], args.n_steps, args.repeats)
-        per_step = 1e3 * r["run_s"] / args.n_steps
+    for _, _, info in prepared:
+        per_step = 1e3 * statistics.median(info["times"]) / args.n_steps
         base = base or per_step
-        result["variants"].append(dict(r, variant=v, ms_per_step=per_step, ratio=per_step / base))
-        print(f"{v or '(default)':60s} {r['first_call_s']:12.1f} {per_step:8.2f} "
-              f"{r['cg_per_step']:8.1f} {per_step / base:6.2f}", flush=True)
+        result["variants"].append(dict(info, run_s=statistics.median(info["times"]),
+                                       ms_per_step=per_step, ratio=per_step / base))
+        label = (info["variant"] or "(default)") + (f" [code of {info['code']}]" if info["code"] else "")
+        print(f"{label:60s} {info['first_call_s']:12.1f} {per_step:8.2f} "
+              f"{info['cg_per_step']:8.1f} {per_step / base:6.2f}", flush=True)
     Path(args.json).write_text(json.dumps(result, indent=2))
     write_marker_block(Path(args.doc), "speed", table(result))
 

@@ -5,7 +5,7 @@ Usage: python benchmarks/step_ladder.py [--dx 0.008 0.004 ...] [--steps 20] [--r
 
 For each dx, ``configs/dam_break.toml`` at that spacing (648 water particles at 0.008 m,
 about 1.04 million at 0.0002 m) runs ``--steps`` steps from rest under
-``jax.jit(rollout.unroll)`` (the neighbour list sized from the start lattice with room for
+``jsph.jit(rollout.unroll)`` (the neighbour list sized from the start lattice with room for
 the first steps; a fault is reported, not hidden). Per rung: compile + first call, the
 median of ``--repeats`` further calls as ms per step, CG iterations per step, ns per
 particle per step and per particle per CG iteration, and the peak memory (the device's

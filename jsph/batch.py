@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from . import rollout
+from . import rollout, xla
 from .config import PARAM_KEYS, Config, ConfigError, loads as loads_config
 from .state import Params, Particles, Static
 from .step import phase_properties
@@ -57,7 +57,8 @@ class SweepResult:
       static: the Static the batch ended with (after re-allocations).
       compile_time_s, wall_time_s: the batch's compile and stepping wall time, s.
       devices: number of devices the batch was laid over.
-      reallocations: (time, capacity, cell_capacity, image_capacity, side_capacity) per
+      reallocations: (time, capacity, cell_capacity, image_capacity, side_capacity,
+        support_capacity) per
         re-allocation (:data:`jsph.rollout.ALLOCATION_FIELDS`); time is the batch's slowest
         member's.
     """
@@ -231,7 +232,7 @@ class _Layout:
             spec = PartitionSpec("batch")
             fn = jax.shard_map(fn, mesh=self.mesh, in_specs=spec, out_specs=spec,
                                check_vma=False)
-        return jax.jit(fn).lower(*args).compile()
+        return xla.jit(fn).lower(*args).compile()
 
 
 def sweep(scene, params: Params, t_end: float | None = None, *,

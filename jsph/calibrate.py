@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import rollout
+from . import rollout, xla
 from .state import Params, Particles, Static
 from .step import phase_properties
 
@@ -38,7 +38,7 @@ def unroll_to(static: Static, particles: Particles, params: Params, t_end, max_s
     ``records`` holds the per-step series [max_steps] (see :func:`jsph.rollout.make_advance`)
     plus ``active`` (the step advanced the state; frozen steps repeat the final state's
     time and values). ``faults`` [max_steps] are the per-step fault words; the last one
-    also carries :data:`FAULT_HORIZON` if ``t_end`` was not reached. Wrap in ``jax.jit``
+    also carries :data:`FAULT_HORIZON` if ``t_end`` was not reached. Wrap in :func:`jsph.jit`
     with ``static`` and ``max_steps`` static; ``t_end`` may be traced.
     """
     rollout.check_params(params, static)
@@ -98,7 +98,8 @@ class FitResult:
     ``loss_history``, ``param_history`` ({name: [values]}), ``grad_norm_history``,
     ``wall_time_s`` (iterations, compiles excluded), ``compile_time_s``, ``faults`` (the OR
     of each iteration's fault words), ``reallocations`` (``(iteration, capacity,
-    cell_capacity, image_capacity, side_capacity, max_steps)`` after each re-allocation),
+    cell_capacity, image_capacity, side_capacity, support_capacity, max_steps)`` after each
+    re-allocation),
     ``static`` and ``max_steps`` (as the fit ended), ``fault_message`` ("" unless a fault
     stopped the fit)."""
     fitted: dict
@@ -164,7 +165,7 @@ def fit(static: Static, particles: Particles, params: Params, loss_of_records, *
             return loss_of_records(records), jnp.bitwise_or.reduce(faults)
 
         start = _time.perf_counter()
-        compiled = jax.jit(jax.value_and_grad(loss, has_aux=True)).lower(z0).compile()
+        compiled = xla.jit(jax.value_and_grad(loss, has_aux=True)).lower(z0).compile()
         result.compile_time_s += _time.perf_counter() - start
         return compiled
 
@@ -382,7 +383,7 @@ def from_config(config, *, progress: bool = True, callback=None) -> Calibration:
         if bar is not None:
             bar.close()
     fitted = scene.params.replace(**{n: jnp.asarray(v, dtype) for n, v in result.fitted.items()})
-    rollout_records = jax.jit(lambda p: unroll_to(result.static, scene.particles, p, t_end,
+    rollout_records = xla.jit(lambda p: unroll_to(result.static, scene.particles, p, t_end,
                                                   result.max_steps)[1])
 
     def predict(p):

@@ -8,10 +8,11 @@ interrupted; after a numerical fault it holds the last good frame. Arrays:
   ``step`` included, with the pressure [Pa] (the PPE warm start) and the acceleration
   [m/s^2] (the force criterion of the next time step);
 * ``series.<name>``: the per-step diagnostics up to that state;
-* ``capacity``, ``cell_capacity``, ``image_capacity``, ``side_capacity``: the list
+* ``capacity``, ``cell_capacity``, ``image_capacity``, ``side_capacity``,
+  ``support_capacity``: the list
   allocation in use (:data:`jsph.rollout.ALLOCATION_FIELDS`), restored so that the
   continued run does the same arithmetic as one that was never stopped;
-* ``reallocations [R, 5]``: (t [s], and the four sizes) of the re-allocations so far;
+* ``reallocations [R, 6]``: (t [s], and the five sizes) of the re-allocations so far;
 * ``n_frames``: how many frames of ``frames.npz`` belong to this state (later ones, from a
   run killed between two checkpoint writes, are dropped on resume);
 * ``completed``, ``fault``, ``fault_message``, ``compile_time_s``, ``wall_time_s`` [s],
@@ -31,7 +32,7 @@ from . import io
 from .rollout import ALLOCATION_FIELDS, FRAME_KEYS, Trajectory
 from .state import Particles
 
-FORMAT = 2  # 2: the side-wall image list sizes
+FORMAT = 3  # 2: the side-wall image list sizes; 3: the PPE row capacity
 
 
 class ResumeError(ValueError):

@@ -23,12 +23,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import diagnostics, neighbors, probes
+from . import diagnostics, neighbors, probes, xla
 from .state import SEDIMENT, Params, Particles, Static
 from .step import make_step, phase_properties
 
 # fault bits of the per-step fault word
-FAULT_OVERFLOW = 1        # neighbour capacity or cell capacity exceeded
+FAULT_OVERFLOW = 1        # neighbour, cell or PPE row (support) capacity exceeded
 FAULT_DOMAIN = 2          # a particle left the binning grid / tank domain
 FAULT_NONFINITE = 4       # NaN or Inf in the state
 FAULT_CG = 8              # PPE solve hit the iteration cap
@@ -47,7 +47,8 @@ FAULT_NAMES = {FAULT_OVERFLOW: "neighbour-list overflow", FAULT_DOMAIN: "particl
                FAULT_WALL_OVERFLOW: "side-wall image list overflow"}
 #: the list sizes of a Static that a run re-allocates on overflow (in this order in
 #: ``Trajectory.reallocations`` and checkpoint.npz)
-ALLOCATION_FIELDS = ("capacity", "cell_capacity", "image_capacity", "side_capacity")
+ALLOCATION_FIELDS = ("capacity", "cell_capacity", "image_capacity", "side_capacity",
+                     "support_capacity")
 
 
 class SimulationError(RuntimeError):
@@ -112,7 +113,7 @@ def make_advance(static: Static):
         inside = jnp.all((pos > jnp.asarray(static.domain_lo)) & (pos < jnp.asarray(static.domain_hi)))
         # kappa may be traced (grad, vmap): a kappa the list was not built for is a fault
         too_wide = params.kappa > static.kappa_max * (1.0 + 1e-6)
-        fault = (jnp.where(nbrs.overflow, FAULT_OVERFLOW, 0)
+        fault = (jnp.where(nbrs.overflow | info.support_overflow, FAULT_OVERFLOW, 0)
                  | jnp.where(info.image_overflow, FAULT_WALL_OVERFLOW, 0)
                  | jnp.where(too_wide, FAULT_KAPPA, 0)
                  | jnp.where(nbrs.out_of_domain | ~inside, FAULT_DOMAIN, 0)
@@ -131,7 +132,8 @@ def unroll(static: Static, particles: Particles, params: Params, n_steps: int, *
 
     ``records`` is a dict of per-step arrays [n_steps] (see :func:`make_advance`),
     ``faults`` [n_steps] the fault words (check them: a gradient through a faulty run is
-    meaningless). Wrap in ``jax.jit`` with ``static`` and ``n_steps`` static.
+    meaningless). Wrap in :func:`jsph.jit` (``jax.jit`` with jsph's compile options) with
+    ``static`` and ``n_steps`` static.
     """
     check_params(params, static)
     advance = make_advance(static)
@@ -148,7 +150,7 @@ def unroll(static: Static, particles: Particles, params: Params, n_steps: int, *
 
 def make_chunk(static: Static, buffer_steps: int):
     """Jitted ``chunk(particles, params, t_target) -> (particles, records, count, fault)``."""
-    return jax.jit(chunk_function(static, buffer_steps))
+    return xla.jit(chunk_function(static, buffer_steps))
 
 
 def chunk_function(static: Static, buffer_steps: int):
@@ -195,7 +197,8 @@ class Trajectory:
       final: the last good :class:`Particles`.
       compile_time_s, wall_time_s: compile and stepping wall time, s (summed over the
         parts of a resumed run).
-      reallocations: list of (time, capacity, cell_capacity, image_capacity, side_capacity),
+      reallocations: list of (time, capacity, cell_capacity, image_capacity, side_capacity,
+        support_capacity),
         the list re-allocations (:data:`ALLOCATION_FIELDS`).
       fault: 0 if the run completed, else the fault word; ``fault_message``.
       static: the Static the run ended with (after re-allocations).
@@ -252,13 +255,15 @@ def _progress_bar(name: str, total: float):
 
 
 def _grow(static: Static, fault: int) -> Static:
-    """The lists that overflowed (``fault`` bits), 1.5x larger: the neighbour and cell
-    lists (:data:`FAULT_OVERFLOW`), the side-wall image lists (:data:`FAULT_WALL_OVERFLOW`)."""
+    """The lists that overflowed (``fault`` bits), 1.5x larger: the neighbour, cell and PPE
+    row lists (:data:`FAULT_OVERFLOW`), the side-wall image lists (:data:`FAULT_WALL_OVERFLOW`)."""
     def up(n, multiple=8):
         return int(math.ceil(n * 1.5 / multiple) * multiple)
     if fault & FAULT_OVERFLOW:
-        static = static.replace(capacity=up(static.capacity),
-                                cell_capacity=int(math.ceil(static.cell_capacity * 1.5)))
+        capacity = up(static.capacity)
+        static = static.replace(capacity=capacity,
+                                cell_capacity=int(math.ceil(static.cell_capacity * 1.5)),
+                                support_capacity=min(up(static.support_capacity), capacity))
     if fault & FAULT_WALL_OVERFLOW:
         static = static.replace(image_capacity=up(static.image_capacity, 2),
                                 side_capacity=up(static.side_capacity))

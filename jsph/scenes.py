@@ -155,12 +155,15 @@ def build(config: Config) -> Scene:
     cutoff = 2.0 * kappa_max * dx + skin
     capacity = sv.neighbor_capacity or max(16, estimate_capacity(
         position, n_rows=n_moving, cutoff=cutoff, margin=1.5))
+    support_capacity = max(8, estimate_capacity(fluid, n_rows=n_moving,
+                                                cutoff=2.0 * kappa_max * dx, margin=1.5))
     tank = (0.0, s.tank_width, 0.0, _cells(s.wall_height, dx) * dx if s.lid else math.inf)
     layers = s.wall_layers
     margin = 2.0 * cutoff
     height_scale = math.sqrt(2.0 * max(ph.gravity, 1e-12) * s.column_height)
     static = Static(
         n=n, n_moving=n_moving, dx=dx, kappa_max=kappa_max, capacity=capacity,
+        support_capacity=min(support_capacity, capacity),
         cell_capacity=int(max(8, math.ceil(1.6 * (cutoff / dx) ** 2))),
         skin=skin, side_capacity=side_capacity(fluid, walls, tank, 2.0 * kappa_max * dx),
         domain_lo=(-layers * dx - margin, -layers * dx - margin),

@@ -137,6 +137,9 @@ class Static:
       dx: initial particle spacing, m.
       kappa_max: largest kappa the neighbour list supports (sets the cutoff).
       capacity: neighbour slots per particle K.
+      support_capacity: slots per row of the PPE matrix (Ks <= K): the moving neighbours
+        inside the kernel support 2h, packed once per step so that every CG iteration
+        gathers Ks values instead of K (the list's cutoff adds the skin).
       cell_capacity: particle slots per binning cell.
       skin: Verlet skin added to the cutoff, m.
       image_capacity: fluid particles inside each side-wall image's interpolant support (Ki).
@@ -160,6 +163,7 @@ class Static:
     dx: float
     kappa_max: float = 1.3
     capacity: int = 40
+    support_capacity: int = 32
     cell_capacity: int = 16
     skin: float = 0.0
     image_capacity: int = 6

@@ -42,7 +42,9 @@ class StepInfo:
     ``"jsph"`` never flags them); ``n_interior_low_density`` counts interior particles
     below ``beta sigma0`` in either scheme (stretched, sparse regions).
     ``image_overflow`` is set when a side-wall image list overflowed (fault
-    ``FAULT_WALL_OVERFLOW``, re-allocated by the rollout).
+    ``FAULT_WALL_OVERFLOW``, re-allocated by the rollout); ``support_overflow`` when a row
+    of the PPE matrix had more entries than ``Static.support_capacity`` (fault
+    ``FAULT_OVERFLOW``, re-allocated).
     ``interior_number_density`` is the mean of ``sigma^{n+1}`` over the particles with a
     complete kernel support (geometrically interior at r* and not a free-surface neighbour at
     r^{n+1}, whose sigma is low by truncation: about 2 % one row under a flat surface), 1/m^2 (the volume
@@ -58,6 +60,7 @@ class StepInfo:
     interior_number_density: jax.Array
     max_displacement: jax.Array
     image_overflow: jax.Array
+    support_overflow: jax.Array
     max_speed: jax.Array
     max_pressure: jax.Array
     min_pressure: jax.Array
@@ -209,7 +212,7 @@ def pressure_solve(state: PredictedState, predicted: Predicted, pressure_guess, 
                      wall_jump=walls.jump, dirichlet=state.surface.dirichlet,
                      pressure_guess=pressure_guess, tol=static.cg_tol, maxiter=static.cg_maxiter,
                      image=walls.image, wall_volume=walls.wall_volume,
-                     wall_density=walls.wall_density)
+                     wall_density=walls.wall_density, support_capacity=static.support_capacity)
 
 
 def correct(state: PredictedState, predicted: Predicted, p_new, scheme, wall_model):
@@ -277,7 +280,7 @@ def step_info(predicted: Predicted, state: PredictedState, solve: ppe.SolveInfo,
         interior_number_density=(jnp.sum(jnp.where(full_support, moved.sigma, 0.0))
                                  / jnp.maximum(jnp.sum(full_support), 1)),
         max_displacement=max_displacement(new.position, neighbors),
-        image_overflow=state.walls.overflow,
+        image_overflow=state.walls.overflow, support_overflow=solve.overflow,
         max_speed=jnp.max(kernels.safe_norm(moved.velocity)),
         max_pressure=jnp.max(p_new), min_pressure=jnp.min(p_new), end_pairs=moved.pairs)
 

@@ -88,6 +88,8 @@ def test_neighbour_overflow_reallocates_and_redoes_the_chunk():
     big, final_big, traj_big = _run(0.02, "solver.neighbor_capacity=48")
     assert traj_small.fault == 0 and traj_small.reallocations
     assert traj_small.static.capacity > 16 and not traj_big.reallocations
+    # the PPE rows (at most the list's slots) overflowed with it and were grown too
+    assert small.static.support_capacity == 16 < traj_small.static.support_capacity
     np.testing.assert_allclose(np.asarray(final_small.position), np.asarray(final_big.position),
                                rtol=0, atol=1e-6)
 

@@ -32,7 +32,7 @@ GEOMETRY = jax.jit(pairs.pair_geometry)
 LAPLACIAN = jax.jit(ppe.shao_laplacian)
 WEIGHTS = jax.jit(ppe.pair_weights)
 NUMBER_DENSITY = jax.jit(density.number_density)
-SOLVE = jax.jit(ppe.solve, static_argnames=("tol", "maxiter"))
+SOLVE = jax.jit(ppe.solve, static_argnames=("tol", "maxiter", "support_capacity"))
 
 
 # ---------------------------------------------------------------- helpers
@@ -275,6 +275,33 @@ def test_ppe_solve_matches_dense_solve(dtype, surface):
     np.testing.assert_array_equal(np.asarray(p)[dirichlet == 1.0], 0.0)
     np.testing.assert_allclose(np.asarray(p, np.float64), p_ref, rtol=0,
                                atol=SOL_TOL[dtype.name] * np.abs(p_ref).max())
+
+
+def test_ppe_matrix_packed_to_the_support_is_the_same_matrix(dtype):
+    """``support_capacity``: the matrix rows packed to the moving pairs inside the support
+    give the solution of the full K-slot rows (to round-off), and a capacity one below the
+    fullest row is reported as an overflow (``SolveInfo.overflow``), never a silent drop."""
+    pr, kwargs, mat, rhs, keep, p_ref, dirichlet = solve_problem(dtype)
+    m = len(p_ref)
+    tol = TOL[dtype.name]
+
+    def pad(x, value, extra=8):  # empty slots, as a list with a skin has (pad index 0)
+        fill = jnp.full(x.shape[:1] + (extra,) + x.shape[2:], value, x.dtype)
+        return jnp.concatenate([x, fill], axis=1)
+    pr = pairs.Pairs(b=pad(pr.b, 0), moving=pad(pr.moving, False), wall=pad(pr.wall, False),
+                     r_ab=pad(pr.r_ab, 1.0), r=pad(pr.r, 1.0), w=pad(pr.w, 0.0),
+                     grad_w=pad(pr.grad_w, 0.0), f_ab=pad(pr.f_ab, 0.0), h=pr.h)
+    kwargs = dict(kwargs, wall_jump=pad(kwargs["wall_jump"], 0.0))
+    fullest = int(jnp.max(jnp.sum(pr.moving, axis=1)))
+    assert fullest < pr.b.shape[1]
+    run = lambda capacity: SOLVE(pr, pressure_guess=jnp.zeros(m, dtype), tol=tol,  # noqa: E731
+                                 maxiter=MAXITER, support_capacity=capacity, **kwargs)
+    p_full, info_full = run(None)
+    p_packed, info_packed = run(fullest)
+    assert not bool(info_full.overflow) and not bool(info_packed.overflow)
+    np.testing.assert_allclose(np.asarray(p_packed, np.float64), np.asarray(p_full, np.float64),
+                               rtol=0, atol=SOL_TOL[dtype.name] * np.abs(p_ref).max())
+    assert bool(run(fullest - 1)[1].overflow)
 
 
 def test_ppe_solve_warm_start_same_solution(dtype):

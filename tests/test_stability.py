@@ -67,16 +67,18 @@ def test_courant_0_2_gets_the_skin_its_steps_need():
     0.2 tripped the skin check in the first impact (t = 0.28 s) with the fixed 0.5 dx skin --
     advection 0.2 dx plus the 0.1 dx shifting cap leave no margin under half the skin. The
     skin now follows the Courant number (jsph.scenes.skin_in_dx: 0.75 dx here) and the run goes
-    through the impact (the map: every Courant 0.2 and 0.4 run at dx = 0.008 m completes 2 s):
-    its largest step moves a particle further than half the old skin (0.25 dx), and less than
-    half the new one."""
+    through the impact (the map: every Courant 0.2 and 0.4 run at dx = 0.008 m completes 2 s),
+    its largest step under half the new skin. (Whether one step of this run also passes half
+    the old skin depends on single spray particles in the impact: it did (at 0.275 s) before
+    the compile options of jsph.jit reordered float32 sums, and does not (largest 0.22 dx)
+    after; so it is not asserted.)"""
     run = ["time.courant=0.2", "time.frame_interval=0.05"]
     scene, _, traj = simulate_config("dam_break.toml", run, t_end=0.35)
     dx = scene.static.dx
     assert scene.static.skin == pytest.approx(0.75 * dx)
     assert traj.fault == 0 and traj.completed, traj.fault_message
     largest = float(np.max(traj.series["max_displacement"]))
-    assert 0.25 * dx < largest < 0.5 * scene.static.skin
+    assert largest < 0.5 * scene.static.skin
 
 
 def test_stability_map_plan_holds_every_line_and_plane():

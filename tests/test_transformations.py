@@ -118,10 +118,12 @@ def _ppe_operator_at_start(scene):
     walls = scheme.walls(st)
     predicted = step.predict(p, nbrs, params, st, step.time_step(p, params, st))
     state = step.predicted_state(predicted, p, nbrs, params, st, scheme, walls)
-    matvec, _, _ = ppe.operator(state.pairs, density=state.density, mass=predicted.mass,
-                                dirichlet=state.surface.dirichlet, image=state.walls.image,
-                                wall_volume=state.walls.wall_volume,
-                                wall_density=state.walls.wall_density)
+    matvec, _, _, overflow = ppe.operator(
+        state.pairs, density=state.density, mass=predicted.mass,
+        dirichlet=state.surface.dirichlet, image=state.walls.image,
+        wall_volume=state.walls.wall_volume, wall_density=state.walls.wall_density,
+        support_capacity=st.support_capacity)
+    assert not overflow
     return matvec, st.n_moving
 
 

@@ -49,6 +49,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from .. import neighbors
 from ..pairs import Pairs
 
 
@@ -128,12 +129,38 @@ def source_term(kind: str, *, div_u_star, density_error, dt, relaxation_time):
 
 @dataclass(frozen=True)
 class SolveInfo:
-    """CG diagnostics: iterations [], relative residual [] (true residual, recomputed)."""
+    """CG diagnostics: iterations [], relative residual [] (true residual, recomputed), and
+    ``overflow`` [] bool: a row had more moving neighbours inside the kernel support than
+    the matrix's row capacity (reported as a neighbour-list overflow, which re-allocates)."""
     iterations: jax.Array
     residual: jax.Array
+    overflow: jax.Array
 
 
-jax.tree_util.register_dataclass(SolveInfo, data_fields=["iterations", "residual"], meta_fields=[])
+jax.tree_util.register_dataclass(SolveInfo, data_fields=["iterations", "residual", "overflow"],
+                                 meta_fields=[])
+
+
+def support_rows(pairs: Pairs, w_moving, capacity: int | None):
+    """The matrix's off-diagonal entries packed per row: the moving pairs inside the kernel
+    support (``pairs.moving``), ``capacity`` slots per row (None: all K).
+
+    The neighbour list's K slots include the skin and the wall pairs: about 20 of the 48
+    slots of a dam-break row hold a moving neighbour inside 2h. Packing them once per step
+    makes each CG iteration gather ``capacity`` values per row instead of K; the
+    arithmetic is the same (docs/performance.md). Returns ``(columns, weights, overflow)``:
+    [M, C] int32 moving indices (pad 0, weight 0), [M, C] weights taken from ``w_moving``
+    [M, K] (a gather: differentiable in the weights), [] bool a row had more than C."""
+    m, k = w_moving.shape
+    if capacity is None or capacity >= k:
+        return pairs.b, w_moving, jnp.asarray(False)
+    slots = jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[None, :], (m, k))
+    slot, count = neighbors.compact_rows(pairs.moving, slots, capacity, pad=k)
+    used = slot < k
+    safe = jnp.minimum(slot, k - 1)
+    columns = jnp.where(used, jnp.take_along_axis(pairs.b, safe, axis=1), 0)
+    weights = jnp.where(used, jnp.take_along_axis(w_moving, safe, axis=1), 0.0)
+    return columns, weights, jnp.max(count, initial=0) > capacity
 
 
 def _pcg(matvec, b, inv_diag, threshold_norm, maxiter):
@@ -165,15 +192,17 @@ def _pcg(matvec, b, inv_diag, threshold_norm, maxiter):
 
 
 def operator(pairs: Pairs, *, density, mass, dirichlet, image=None, wall_volume=None,
-             wall_density=None):
+             wall_density=None, support_capacity: int | None = None):
     """The PPE matrix ``A = (I-S) L (I-S) + S`` as a matvec (module docstring; arguments as
-    :func:`solve`). Returns ``(matvec, diag, w_wall)``: ``matvec(q)`` [M] -> [M], the
-    diagonal [M] (Jacobi preconditioner) and the wall-pair weights [M, K] of the known
-    (bed/lid) jumps on the right-hand side (zero on the image pairs)."""
+    :func:`solve`). Returns ``(matvec, diag, w_wall, overflow)``: ``matvec(q)`` [M] -> [M],
+    the diagonal [M] (Jacobi preconditioner), the wall-pair weights [M, K] of the known
+    (bed/lid) jumps on the right-hand side (zero on the image pairs) and the row-capacity
+    overflow flag of :func:`support_rows`."""
     w_moving, w_wall = pair_weights(pairs, density, mass, wall_volume, wall_density)
     m = density.shape[0]
     keep = 1.0 - dirichlet
     row_weight = jnp.sum(w_moving, axis=1)
+    columns, weights, overflow = support_rows(pairs, w_moving, support_capacity)
     if image is None:
         image_term = None
         image_diag = 0.0
@@ -192,18 +221,19 @@ def operator(pairs: Pairs, *, density, mass, dirichlet, image=None, wall_volume=
 
     def laplacian(p):
         # row-sum form sum_b w_ab P_a - sum_b w_ab P_b: one gather-reduce per iteration
-        lap = row_weight * p - jnp.sum(w_moving * pairs.gather(p), axis=1)
+        lap = row_weight * p - jnp.sum(weights * p[columns], axis=1)
         return lap if image_term is None else lap + image_term(p)
 
     def matvec(q):
         return keep * laplacian(keep * q) + dirichlet * q
 
     diag = keep**2 * (row_weight + image_diag) + dirichlet
-    return matvec, diag, w_wall
+    return matvec, diag, w_wall, overflow
 
 
 def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure_guess,
-          tol: float, maxiter: int, image=None, wall_volume=None, wall_density=None):
+          tol: float, maxiter: int, image=None, wall_volume=None, wall_density=None,
+          support_capacity: int | None = None):
     """Solve the PPE for the moving particles' pressure [M] Pa.
 
     Args:
@@ -218,14 +248,15 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
       wall_volume, wall_density: optional [M, K] wall volume and density (see
         :func:`pair_weights`);
       dirichlet: [M] indicator S in [0, 1] (1: P = 0);
+      support_capacity: row capacity of the packed matrix (:func:`support_rows`; None: K);
       pressure_guess: [M] warm start (previous pressure), used as a correction from
         zero so the implicit adjoint solve is not corrupted (a warm start passed into the
         differentiated solve would enter its adjoint).
     Returns: pressure [M], :class:`SolveInfo`.
     """
-    matvec, diag, w_wall = operator(pairs, density=density, mass=mass, dirichlet=dirichlet,
-                                    image=image, wall_volume=wall_volume,
-                                    wall_density=wall_density)
+    matvec, diag, w_wall, overflow = operator(
+        pairs, density=density, mass=mass, dirichlet=dirichlet, image=image,
+        wall_volume=wall_volume, wall_density=wall_density, support_capacity=support_capacity)
     keep = 1.0 - dirichlet
     rhs = keep * (-(mass / density) * source + jnp.sum(w_wall * wall_jump, axis=1))
     inv_diag = lax.stop_gradient(jnp.where(diag > 0.0, 1.0 / jnp.where(diag > 0, diag, 1.0), 1.0))
@@ -249,4 +280,4 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
     q = q0 + dq
     true_res = lax.stop_gradient(rhs - matvec(q))
     rel = jnp.sqrt(jnp.vdot(true_res, true_res)) / jnp.where(rhs_norm > 0, rhs_norm, 1.0)
-    return keep * q, SolveInfo(iterations=iterations, residual=rel)
+    return keep * q, SolveInfo(iterations=iterations, residual=rel, overflow=overflow)
