@@ -86,6 +86,17 @@ def compact_rows(mask, values, capacity: int, pad: int):
     return packed.at[rows, slot].set(values.astype(jnp.int32), mode="drop"), count
 
 
+def packed_slots(mask, capacity: int):
+    """The slots k of each row's set ``mask`` [R, K] entries, in order, packed into
+    ``capacity``: ``(slot, used, count)``, ``slot`` [R, capacity] clipped into [0, K) for
+    ``take_along_axis`` (meaningless where ``used`` is false) and the true counts [R] (a
+    count above ``capacity``: entries were left out, the caller reports an overflow)."""
+    k = mask.shape[1]
+    slots = jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[None, :], mask.shape)
+    slot, count = compact_rows(mask, slots, capacity, pad=k)
+    return jnp.minimum(slot, k - 1), slot < k, count
+
+
 def build(position, *, n_rows: int, cutoff: float, grid: Grid, capacity: int,
           cell_capacity: int, targets_from: int = 0) -> NeighborList:
     """Build the neighbour list of the first ``n_rows`` particles (pure, jit-able).

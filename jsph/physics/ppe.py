@@ -151,13 +151,9 @@ def support_rows(pairs: Pairs, w_moving, capacity: int | None):
     arithmetic is the same (docs/performance.md). Returns ``(columns, weights, overflow)``:
     [M, C] int32 moving indices (pad 0, weight 0), [M, C] weights taken from ``w_moving``
     [M, K] (a gather: differentiable in the weights), [] bool a row had more than C."""
-    m, k = w_moving.shape
-    if capacity is None or capacity >= k:
+    if capacity is None or capacity >= w_moving.shape[1]:
         return pairs.b, w_moving, jnp.asarray(False)
-    slots = jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[None, :], (m, k))
-    slot, count = neighbors.compact_rows(pairs.moving, slots, capacity, pad=k)
-    used = slot < k
-    safe = jnp.minimum(slot, k - 1)
+    safe, used, count = neighbors.packed_slots(pairs.moving, capacity)
     columns = jnp.where(used, jnp.take_along_axis(pairs.b, safe, axis=1), 0)
     weights = jnp.where(used, jnp.take_along_axis(w_moving, safe, axis=1), 0.0)
     return columns, weights, jnp.max(count, initial=0) > capacity

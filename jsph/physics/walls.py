@@ -216,12 +216,7 @@ def support_only(image_idx, weights, capacity: int, pad: int):
     ``capacity`` slots per image (``Static.image_capacity``; the search radius
     ``IMAGE_CUTOFF dx`` lists about twice as many): ``(image_idx, weights, overflow)``,
     pads ``pad`` (M) with weight 0; overflow [] bool when an image has more."""
-    inside = weights > 0
-    k = weights.shape[1]
-    slots = jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[None, :], weights.shape)
-    slot, count = neighbors.compact_rows(inside, slots, capacity, pad=k)
-    used = slot < k
-    safe = jnp.minimum(slot, k - 1)
+    safe, used, count = neighbors.packed_slots(weights > 0, capacity)
     idx = jnp.where(used, jnp.take_along_axis(image_idx, safe, axis=1), pad)
     return (idx, jnp.where(used, jnp.take_along_axis(weights, safe, axis=1), 0.0),
             jnp.max(count, initial=0) > capacity)
