@@ -75,15 +75,51 @@ def make_grid(domain_lo, domain_hi, cutoff) -> Grid:
     return Grid(lo=tuple(float(v) for v in domain_lo), cell=float(cell), shape=(nx, ny))
 
 
+TRIANGULAR_MAX = 256  #: rows up to this length are counted by a triangular product
+
+
+def prefix_count(mask):
+    """Inclusive running count of ``mask`` [..., L] bool along its last axis, int32.
+
+    ``jnp.cumsum`` costs several ns per element on XLA:CPU; for short rows
+    (L <= :data:`TRIANGULAR_MAX`: the candidate and pair rows of a step) a product with the
+    upper-triangular ones matrix is the same count (exact: integer products and sums below
+    2^24 in float32) at a fraction of the cost (docs/performance.md). Longer rows use
+    ``jnp.cumsum`` (the product's cost grows like L^2)."""
+    length = mask.shape[-1]
+    if length > TRIANGULAR_MAX:
+        return jnp.cumsum(mask.astype(jnp.int32), axis=-1, dtype=jnp.int32)
+    upper = jnp.triu(jnp.ones((length, length), jnp.float32))
+    return jnp.matmul(mask.astype(jnp.float32), upper,
+                      precision=jax.lax.Precision.HIGHEST).astype(jnp.int32)
+
+
 def compact_rows(mask, values, capacity: int, pad: int):
     """Per row, the ``values`` [R, L] int where ``mask`` [R, L] is set, in order, packed into
     [R, capacity] (rest ``pad``), and the true counts [R] int32 (a count above ``capacity``
     means entries were left out: the caller reports it as an overflow)."""
-    count = jnp.sum(mask, axis=1).astype(jnp.int32)
-    slot = jnp.where(mask, jnp.cumsum(mask, axis=1) - 1, capacity)  # out of range: dropped
+    running = prefix_count(mask)
+    count = running[:, -1] if mask.shape[1] else jnp.zeros((mask.shape[0],), jnp.int32)
+    slot = jnp.where(mask, running - 1, capacity)  # out of range: dropped
     rows = jnp.broadcast_to(jnp.arange(mask.shape[0])[:, None], mask.shape)
     packed = jnp.full((mask.shape[0], capacity), pad, dtype=jnp.int32)
     return packed.at[rows, slot].set(values.astype(jnp.int32), mode="drop"), count
+
+
+def first_set(mask, size: int):
+    """The flat indices of the first ``size`` set entries of ``mask`` [R, L], in row-major
+    order, padded with ``R L`` (``jnp.nonzero(mask.ravel(), size=size, fill_value=R L)``),
+    and the number of set entries []. Entry e is found by a binary search of e + 1 in the
+    running count (per row by :func:`prefix_count`, plus the rows before): no scatter and
+    no running count over all R L entries, the dear parts of ``jnp.nonzero`` on XLA:CPU."""
+    r, length = mask.shape
+    running = prefix_count(mask)
+    per_row = running[:, -1]
+    before = jnp.cumsum(per_row, dtype=jnp.int32) - per_row
+    total = (before[:, None] + running).reshape(-1)
+    wanted = jnp.arange(1, size + 1, dtype=jnp.int32)
+    index = jnp.searchsorted(total, wanted, side="left", method="scan_unrolled")
+    return index.astype(jnp.int32), jnp.sum(per_row)
 
 
 def packed_slots(mask, capacity: int):
@@ -98,13 +134,14 @@ def packed_slots(mask, capacity: int):
 
 
 def build(position, *, n_rows: int, cutoff: float, grid: Grid, capacity: int,
-          cell_capacity: int, targets_from: int = 0) -> NeighborList:
+          cell_capacity: int, queries=None) -> NeighborList:
     """Build the neighbour list of the first ``n_rows`` particles (pure, jit-able).
 
     Args:
-      position: [N, 2] m.
-      targets_from: only particles with index >= this are listed as neighbours (0: all;
-        ``n_rows``: the rows search the other particles only, as the side-wall images do).
+      position: [N, 2] m, the particles binned and listed.
+      queries: optional [n_rows, 2] m, points that are not particles (the side-wall images):
+        their rows list the particles of ``position`` within the cutoff, and only
+        ``position`` is binned (``reference_position`` is then ``position``).
     """
     n = position.shape[0]
     nx, ny = grid.shape
@@ -126,16 +163,23 @@ def build(position, *, n_rows: int, cutoff: float, grid: Grid, capacity: int,
 
     # candidates from the 3x3 block of cells around each row particle
     offsets = jnp.array([(i, j) for j in (-1, 0, 1) for i in (-1, 0, 1)], dtype=jnp.int32)
-    block = cell_xy[:n_rows, None, :] + offsets[None]
+    if queries is None:
+        rows, row_cell = position[:n_rows], cell_xy[:n_rows]
+    else:
+        rows = queries
+        row_cell = jnp.clip(jnp.floor((queries - lo) / grid.cell).astype(jnp.int32), 0,
+                            jnp.array([nx - 1, ny - 1]))
+    block = row_cell[:, None, :] + offsets[None]
     valid = jnp.all((block >= 0) & (block < jnp.array([nx, ny])), axis=-1)
     block_id = jnp.where(valid, block[..., 0] + nx * block[..., 1], grid.n_cells)
     cand = table[block_id].reshape(n_rows, -1)  # [n_rows, 9 C]
 
     pos_pad = jnp.concatenate([position, jnp.full((1, 2), jnp.inf, position.dtype)])
-    r_ab = position[:n_rows, None, :] - pos_pad[cand]
+    r_ab = rows[:, None, :] - pos_pad[cand]
     r2 = jnp.sum(r_ab * r_ab, axis=-1)
-    self_index = jnp.arange(n_rows, dtype=jnp.int32)[:, None]
-    mask = (cand < n) & (cand >= targets_from) & (cand != self_index) & (r2 < cutoff * cutoff)
+    mask = (cand < n) & (r2 < cutoff * cutoff)
+    if queries is None:
+        mask &= cand != jnp.arange(n_rows, dtype=jnp.int32)[:, None]
 
     idx, count = compact_rows(mask, cand, capacity, pad=n)
     return NeighborList(

@@ -24,6 +24,7 @@ import numpy as np
 from jax import lax
 
 from . import diagnostics, neighbors, probes, xla
+from .physics.walls import side_wall_images
 from .state import SEDIMENT, Params, Particles, Static
 from .step import make_step, phase_properties
 
@@ -289,8 +290,9 @@ def check_params(params: Params, static: Static):
 
 
 def check_start(particles: Particles, static: Static):
-    """Raise ``ValueError`` if a start state has NaN/Inf or a moving particle outside the
-    binning grid: a run from it could not keep a good last frame."""
+    """Raise ``ValueError`` if a start state has NaN/Inf, a moving particle outside the
+    binning grid (a run from it could not keep a good last frame) or side walls other than
+    ``Static.n_side_walls`` (the image search's rows)."""
     for name in ("position", "velocity", "pressure"):
         values = np.asarray(getattr(particles, name)).reshape(particles.n, -1)
         bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
@@ -302,6 +304,11 @@ def check_start(particles: Particles, static: Static):
     if bad.size:
         raise ValueError(f"start state: particle {bad[0]} at {pos[bad[0]].tolist()} m is outside "
                          f"the domain {static.domain_lo} - {static.domain_hi} m")
+    side = int(np.sum(np.asarray(side_wall_images(particles.position[static.n_moving:],
+                                                  static.tank)[1])))
+    if side != static.n_side_walls:
+        raise ValueError(f"start state: {side} side-wall particles, but static.n_side_walls = "
+                         f"{static.n_side_walls} (build Static with the scene's walls)")
 
 
 def _start(scene, params: Params, particles: Particles | None, history: Trajectory | None):

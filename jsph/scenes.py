@@ -23,6 +23,7 @@ import numpy as np
 
 from . import kernels, probes, validation
 from .physics import shifting
+from .physics.walls import side_wall_images
 from .config import Config, ConfigError
 from .neighbors import estimate_capacity, pair_counts
 from .state import FLUID, SEDIMENT, WALL, Params, Particles, Static
@@ -102,6 +103,12 @@ def side_capacity(fluid, walls, tank, support, multiple: int = 8) -> int:
     return int(math.ceil((2.5 * count + 128) / multiple) * multiple)
 
 
+def count_side_walls(walls, tank) -> int:
+    """The side-wall particles among ``walls`` [Nw, 2] (``Static.n_side_walls``): those the
+    wall model mirrors in a side-wall plane (:func:`jsph.physics.walls.side_wall_images`)."""
+    return int(np.sum(np.asarray(side_wall_images(jnp.asarray(walls), tank)[1])))
+
+
 def sediment_mask(position, config: Config):
     """Which water particles are sediment (``[sediment]`` section), [n] bool: centres
     inside a box, below ``bottom_layer``, or drawn with probability ``random_fraction``."""
@@ -166,6 +173,7 @@ def build(config: Config) -> Scene:
         support_capacity=min(support_capacity, capacity),
         cell_capacity=int(max(8, math.ceil(1.6 * (cutoff / dx) ** 2))),
         skin=skin, side_capacity=side_capacity(fluid, walls, tank, 2.0 * kappa_max * dx),
+        n_side_walls=count_side_walls(walls, tank),
         domain_lo=(-layers * dx - margin, -layers * dx - margin),
         domain_hi=(s.tank_width + layers * dx + margin,
                    s.wall_height + (layers * dx if s.lid else 0.0) + margin),

@@ -144,6 +144,8 @@ class Static:
       skin: Verlet skin added to the cutoff, m.
       image_capacity: fluid particles inside each side-wall image's interpolant support (Ki).
       side_capacity: (fluid, side-wall) pairs listed per step, all rows together (E).
+      n_side_walls: wall particles of the side walls (the rows of the side-wall image
+        search; the scene counts them, :func:`jsph.scenes.count_side_walls`).
       domain_lo, domain_hi: (x, y) corners of the binning grid, m; particles outside
         are reported (never silently dropped).
       tank: (x_left, x_right, y_bottom, y_lid) wall planes of the tank, m (y_lid = inf: open).
@@ -168,6 +170,7 @@ class Static:
     skin: float = 0.0
     image_capacity: int = 6
     side_capacity: int = 512
+    n_side_walls: int = 0
     domain_lo: tuple = (0.0, 0.0)
     domain_hi: tuple = (1.0, 1.0)
     tank: tuple = (0.0, 1.0, 0.0, float("inf"))

@@ -142,6 +142,57 @@ def test_clustered_set(dtype):
     assert_matches_brute_force(nl, pos, n_rows, cutoff)
 
 
+def test_query_points_list_the_particles_near_them(dtype):
+    """``queries``: rows that are points, not particles (the side-wall images). Each row is
+    the brute-force set of particles within the cutoff of its point; only the particles
+    are binned, and a query point on top of a particle lists it (no self to exclude)."""
+    pos = uniform_set(n=600, seed=4)
+    queries = np.concatenate([uniform_set(n=150, seed=5), pos[:10]])
+    cutoff = 0.06
+    pos = np.asarray(jnp.asarray(pos, dtype), np.float64)
+    queries = np.asarray(jnp.asarray(queries, dtype), np.float64)
+    grid = grid_for(np.concatenate([pos, queries]), cutoff)
+    everything = np.concatenate([queries, pos])  # brute force over queries + particles
+    capacity = neighbors.estimate_capacity(everything, n_rows=len(queries), cutoff=cutoff)
+    nl = jax.jit(neighbors.build, static_argnames=("n_rows", "cutoff", "grid", "capacity",
+                                                    "cell_capacity"))(
+        jnp.asarray(pos, dtype), n_rows=len(queries), cutoff=cutoff, grid=grid,
+        capacity=capacity, cell_capacity=max_cell_occupancy(pos, grid) + 4,
+        queries=jnp.asarray(queries, dtype))
+    d2 = ((queries[:, None, :] - pos[None, :, :]) ** 2).sum(-1)
+    idx, count = np.asarray(nl.idx), np.asarray(nl.count)
+    assert idx.shape[0] == len(queries) and not bool(nl.overflow)
+    for a in range(len(queries)):
+        got = np.sort(idx[a][idx[a] < len(pos)])
+        sure = np.nonzero(d2[a] < cutoff**2 * (1 - 1e-5))[0]
+        maybe = np.nonzero(d2[a] < cutoff**2 * (1 + 1e-5))[0]
+        assert set(sure) <= set(got) <= set(maybe), f"query {a}"
+        assert len(got) == count[a]
+    for a in range(150, len(queries)):  # the query on particle a - 150 lists it
+        assert a - 150 in idx[a]
+    assert count.max() > 5
+
+
+@pytest.mark.parametrize("shape", [(37, 144), (5, 1), (3, neighbors.TRIANGULAR_MAX + 9)])
+def test_prefix_count_and_first_set_are_cumsum_and_nonzero(shape):
+    """The compaction helpers equal ``jnp.cumsum`` and ``jnp.nonzero(size=...)`` exactly, on
+    both sides of the triangular-product length, with room to spare, at the exact number of
+    set entries and one short (the count says how many there were: never a silent drop)."""
+    rng = np.random.default_rng(shape[1])
+    mask = jnp.asarray(rng.random(shape) < 0.3)
+    np.testing.assert_array_equal(np.asarray(neighbors.prefix_count(mask)),
+                                  np.cumsum(np.asarray(mask), axis=1))
+    total = int(np.sum(np.asarray(mask)))
+    for size in (total + 7, total, max(total - 1, 1)):
+        index, count = jax.jit(neighbors.first_set, static_argnums=1)(mask, size)
+        (ref,) = jnp.nonzero(mask.reshape(-1), size=size, fill_value=mask.size)
+        np.testing.assert_array_equal(np.asarray(index), np.asarray(ref))
+        assert int(count) == total
+    empty = jnp.zeros(shape, bool)
+    index, count = neighbors.first_set(empty, 4)
+    assert int(count) == 0 and np.all(np.asarray(index) == empty.size)
+
+
 def test_dam_break_scene():
     """The default dam-break scene with the grid, cutoff and capacities the rollout uses."""
     scene = dam_break_scene()

@@ -248,6 +248,19 @@ def test_bad_start_state_is_refused(field, value):
         jsph.simulate(scene, particles=bad, t_end=0.01, progress=False)
 
 
+def test_walls_other_than_the_scene_counted_are_refused():
+    """The side-wall image search has one row per side-wall particle
+    (``Static.n_side_walls``, counted by the scene): a start state whose walls differ is
+    refused with the field named, never run with images assigned to the wrong walls."""
+    scene = _scene()
+    p, m = scene.particles, scene.static.n_moving
+    walls = np.asarray(p.position[m:])
+    side = np.flatnonzero((walls[:, 0] < 0.0) & (walls[:, 1] > 0.0))[0]  # left wall, moved below the bed
+    bad = p.replace(position=p.position.at[m + side, 1].set(-0.5 * scene.static.dx))
+    with pytest.raises(ValueError, match="n_side_walls"):
+        jsph.simulate(scene, particles=bad, t_end=0.01, progress=False)
+
+
 def test_collapsing_time_step_is_a_fault_not_a_hang():
     """An absurd artificial-viscosity speed makes the viscous time step ~1e-31 s: without
     the check the run crawls for ever at t = 0."""

@@ -206,7 +206,7 @@ def operator(pairs: Pairs, *, density, mass, dirichlet, image=None, wall_volume=
         # an image without fluid (air, P_w = 0) has no reciprocal pair: count it twice so its
         # row term is w_aw (P_a - 0), as for a found image on the lattice
         air = jnp.sum(image.weights, axis=1) == 0.0
-        w_edge = image.compact(w_wall) * jnp.where(air[image.wall], 2.0, 1.0)  # [E]
+        w_edge = image.compact(w_wall) * jnp.where(air[image.image_row], 2.0, 1.0)  # [E]
         w_wall = jnp.where(image.pair, 0.0, w_wall)
 
         def image_term(p):

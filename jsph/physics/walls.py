@@ -124,10 +124,11 @@ class ImageCoupling:
 
     Attributes:
       pair: [M, K] bool, the (fluid, side-wall) pairs;
-      image_idx: [Nw, Ki] fluid indices near each image (pad ``>= M``);
-      weights: [Nw, Ki] normalised Shepard weights (:func:`image_weights`);
-      row, slot, wall: [E] the edges' fluid particle a, its slot k in the pair arrays and
-        the wall particle w (pads: row and slot 0, ``valid`` false);
+      image_idx: [R, Ki] fluid indices near each image (pad ``>= M``), one row per image
+        (the step lists the side-wall particles' images and one empty row for the others);
+      weights: [R, Ki] normalised Shepard weights (:func:`image_weights`);
+      row, slot, image_row: [E] the edges' fluid particle a, its slot k in the pair arrays
+        and the image row of its wall particle (pads: row and slot 0, ``valid`` false);
       valid: [E] bool, a real edge;
       fluid: [E, Ki] the fluid near the edge wall's image (pad: ``M - 1`` with weight 0);
       fluid_weight: [E, Ki] their weights ``s_wf`` (0 on pads and on pad edges).
@@ -137,13 +138,13 @@ class ImageCoupling:
     weights: jax.Array
     row: jax.Array
     slot: jax.Array
-    wall: jax.Array
+    image_row: jax.Array
     valid: jax.Array
     fluid: jax.Array
     fluid_weight: jax.Array
 
     def wall_pressure(self, pressure):
-        """``P_w = sum_f s_wf P_f`` [Nw] Pa."""
+        """``P_w = sum_f s_wf P_f`` [R] Pa, one per image row."""
         m = pressure.shape[0]
         return jnp.sum(self.weights * pressure[jnp.minimum(self.image_idx, m - 1)], axis=1)
 
@@ -167,39 +168,40 @@ class ImageCoupling:
 
 
 jax.tree_util.register_dataclass(
-    ImageCoupling, data_fields=["pair", "image_idx", "weights", "row", "slot", "wall", "valid",
+    ImageCoupling, data_fields=["pair", "image_idx", "weights", "row", "slot", "image_row", "valid",
                                 "fluid", "fluid_weight"], meta_fields=[])
 
 
-def image_coupling(pair, wall_index, image_idx, weights, *, side_capacity: int):
+def image_coupling(pair, image_row, image_idx, weights, *, side_capacity: int):
     """Assemble :class:`ImageCoupling` once per step, and its overflow flag [] bool.
 
     Args:
-      pair [M, K] bool: the (fluid, side-wall) pairs; wall_index [M, K]: the wall particle
-        of each pair; image_idx [Nw, Ki], weights [Nw, Ki]: see :class:`ImageCoupling`;
+      pair [M, K] bool: the (fluid, side-wall) pairs; image_row [M, K]: the row of each
+        pair's wall particle in ``image_idx`` [R, Ki] and ``weights`` [R, Ki] (see
+        :class:`ImageCoupling`);
       side_capacity: side pairs listed in all (E, ``Static.side_capacity``).
     The flag is set when there are more than E side pairs (reported as a neighbour-list
     overflow, which re-allocates: nothing is dropped silently).
     """
     m, k = pair.shape
-    flat = pair.reshape(-1)
-    (edge,) = jnp.nonzero(flat, size=side_capacity, fill_value=m * k)
+    edge, count = neighbors.first_set(pair, side_capacity)
     valid = edge < m * k
     edge = jnp.where(valid, edge, 0)
     row, slot = edge // k, edge % k
-    wall = wall_index.reshape(-1)[edge]
-    fluid = image_idx[wall]
-    fluid_weight = jnp.where(valid[:, None] & (fluid < m), weights[wall], 0.0)
+    edge_image = image_row.reshape(-1)[edge]
+    fluid = image_idx[edge_image]
+    fluid_weight = jnp.where(valid[:, None] & (fluid < m), weights[edge_image], 0.0)
     coupling = ImageCoupling(pair=pair, image_idx=image_idx, weights=weights, row=row,
-                             slot=slot, wall=wall, valid=valid,
+                             slot=slot, image_row=edge_image, valid=valid,
                              fluid=jnp.minimum(fluid, m - 1), fluid_weight=fluid_weight)
-    return coupling, jnp.sum(flat) > side_capacity
+    return coupling, count > side_capacity
 
 
 def image_weights(image, side, fluid_position, image_idx, dx):
-    """Normalised Shepard weights [Nw, K] of the fluid near each side-wall image, and the
-    mask [Nw] of images with fluid within ``IMAGE_SUPPORT dx`` (see :func:`image_values`).
-    Rows of images without fluid (air) and of bed/lid particles are zero."""
+    """Normalised Shepard weights [R, K] of the fluid near each of R images (``image``
+    [R, 2], ``side`` [R] bool: a side-wall image), and the mask [R] of images with fluid
+    within ``IMAGE_SUPPORT dx`` (see :func:`image_values`).
+    Rows of images without fluid (air) and rows with ``side`` false are zero."""
     m = fluid_position.shape[0]
     valid = image_idx < m
     safe = jnp.where(valid, image_idx, 0)
@@ -223,8 +225,8 @@ def support_only(image_idx, weights, capacity: int, pad: int):
 
 
 def image_values(weights, found, fields, image_idx):
-    """Fluid fields at the side-wall images (symmetry-plane walls), [Nw, F] (zero where
-    ``found`` [Nw], the images with fluid within ``IMAGE_SUPPORT dx``, is false).
+    """Fluid fields at the side-wall images (symmetry-plane walls), [R, F] for R image rows
+    (zero where ``found`` [R], the images with fluid within ``IMAGE_SUPPORT dx``, is false).
 
     A vertical wall is a symmetry plane: the momentum equation normal to a fixed
     vertical wall gives ``dP/dn = rho (g.n - Du_n/Dt) = 0``, so the wall particle at
@@ -241,7 +243,7 @@ def image_values(weights, found, fields, image_idx):
 
     Args:
       weights, found: from :func:`image_weights`; fields [M, F];
-      image_idx [Nw, K] indices into the fluid arrays (pad ``>= M``).
+      image_idx [R, K] indices into the fluid arrays (pad ``>= M``).
     """
     m = fields.shape[0]
     value = jnp.einsum("wk,wkf->wf", weights, fields[jnp.minimum(image_idx, m - 1)])
@@ -258,8 +260,8 @@ class WallTerms(NamedTuple):
       wall_volume, wall_density, wall_sigma: [M, K] the walls' own volume (m^2), density
         (kg/m^3) and number density (1/m^2), or None: a wall neighbour then is a mirror of
         particle a (``sigma_w = sigma_a``, ``rho_w = rho_a``).
-      side_pair: [M, K] bool, the side-wall pairs (or None); wall_index: [M, K] their wall
-        particle.
+      side_pair: [M, K] bool, the side-wall pairs (or None); image_row: [M, K] the row of
+        each pair's wall particle in the image lists (``image``).
       overflow: [] bool, an image list overflowed (reported as a neighbour-list overflow).
     """
     jump: jax.Array
@@ -268,7 +270,7 @@ class WallTerms(NamedTuple):
     wall_density: jax.Array | None
     wall_sigma: jax.Array | None
     side_pair: jax.Array | None
-    wall_index: jax.Array | None
+    image_row: jax.Array | None
     overflow: jax.Array
 
 
@@ -285,7 +287,7 @@ class PlainWalls:
     def terms(self, *, pairs: Pairs, wall_position, r_n, r_star, idx, sigma, density,
               pressure_prev, gravity) -> WallTerms:
         return WallTerms(jump=jnp.zeros_like(pairs.w), image=None, wall_volume=None,
-                         wall_density=None, wall_sigma=None, side_pair=None, wall_index=None,
+                         wall_density=None, wall_sigma=None, side_pair=None, image_row=None,
                          overflow=jnp.asarray(False))
 
     def gradient_jump(self, terms: WallTerms, pressure):
@@ -327,35 +329,45 @@ class MirrorWalls:
         horizontal_pair = horizontal[jnp.minimum(idx, n_all - 1)]
         jump = bed_lid_jump(pairs, density, gravity, horizontal_pair, pressure_prev)
 
+        # the images of the side-wall particles only (Static.n_side_walls of them; the
+        # bed and lid have no image), searched among the fluid alone; one empty image row
+        # (index n_side) stands for every bed/lid particle
         images, side = side_wall_images(wall_position, st.tank)
+        n_walls, n_side = wall_position.shape[0], st.n_side_walls
+        (side_walls,) = jnp.nonzero(side, size=n_side, fill_value=n_walls - 1)
+        row_of_wall = jnp.full((n_walls,), n_side, jnp.int32).at[side_walls].set(
+            jnp.arange(n_side, dtype=jnp.int32))
+        queries = images[side_walls]
         image_nbrs = neighbors.build(
-            jax.lax.stop_gradient(jnp.concatenate([images, r_n])), n_rows=images.shape[0],
+            jax.lax.stop_gradient(r_n), n_rows=n_side, queries=jax.lax.stop_gradient(queries),
             cutoff=IMAGE_CUTOFF * dx,
             grid=neighbors.make_grid(st.domain_lo, st.domain_hi, IMAGE_CUTOFF * dx),
-            capacity=2 * st.image_capacity, cell_capacity=max(8, st.cell_capacity // 2),
-            targets_from=images.shape[0])
-        image_idx = image_nbrs.idx - images.shape[0]  # pad and images -> < 0 or >= m
-        image_idx = jnp.where(image_idx < 0, m, image_idx)
-        wall_index = jnp.clip(idx - m, 0, images.shape[0] - 1)
+            capacity=2 * st.image_capacity, cell_capacity=max(8, st.cell_capacity // 2))
+        image_row = row_of_wall[jnp.clip(idx - m, 0, n_walls - 1)]
         side_pair = pairs.wall & ~horizontal_pair
-        weights, found = image_weights(images, side, r_star, image_idx, dx)
-        image_idx, weights, support_overflow = support_only(image_idx, weights, st.image_capacity, m)
-        coupling, side_overflow = image_coupling(side_pair, wall_index, image_idx, weights,
+        weights, found = image_weights(queries, jnp.ones((n_side,), bool), r_star,
+                                       image_nbrs.idx, dx)
+        image_idx, weights, support_overflow = support_only(image_nbrs.idx, weights,
+                                                            st.image_capacity, m)
+        image_idx = jnp.concatenate([image_idx, jnp.full((1, st.image_capacity), m, jnp.int32)])
+        weights = jnp.concatenate([weights, jnp.zeros((1, st.image_capacity), weights.dtype)])
+        found = jnp.concatenate([found, jnp.zeros((1,), bool)])
+        coupling, side_overflow = image_coupling(side_pair, image_row, image_idx, weights,
                                                  side_capacity=st.side_capacity)
         # the wall's volume and density are those of the fluid at the image (known: they do
         # not depend on P); its pressure is the image of the unknown pressure
         state = image_values(weights, found, jnp.stack([sigma, density], axis=-1), image_idx)
-        known = side_pair & found[wall_index]
-        wall_sigma = jnp.where(known, state[wall_index, 0], sigma[:, None])
-        wall_density = jnp.where(known, state[wall_index, 1], density[:, None])
+        known = side_pair & found[image_row]
+        wall_sigma = jnp.where(known, state[image_row, 0], sigma[:, None])
+        wall_density = jnp.where(known, state[image_row, 1], density[:, None])
         return WallTerms(jump=jump, image=coupling, wall_volume=1.0 / wall_sigma,
                          wall_density=wall_density, wall_sigma=wall_sigma, side_pair=side_pair,
-                         wall_index=wall_index,
+                         image_row=image_row,
                          overflow=image_nbrs.overflow | support_overflow | side_overflow)
 
     def gradient_jump(self, terms: WallTerms, pressure):
         """``P_w - P_a`` [M, K] Pa with the side walls' image pressure of the solved P."""
-        image_pressure = terms.image.wall_pressure(pressure)[terms.wall_index]
+        image_pressure = terms.image.wall_pressure(pressure)[terms.image_row]
         return jnp.where(terms.side_pair, image_pressure - pressure[:, None], terms.jump)
 
     def guard(self, position, velocity):
