@@ -115,10 +115,11 @@ def scaling(sizes, repeats: int = 20) -> list[dict]:
     out = []
     dx = config.load(ROOT / "configs" / "hydrostatic.toml").scene.dx
     for n_target in sizes:
-        side = math.sqrt(n_target) * dx
+        cells = round(math.sqrt(n_target))  # lengths are whole cells (config checks)
+        side, wall = f"{cells * dx:.10f}", f"{(cells + 2) * dx:.10f}"
         cfg = config.load(ROOT / "configs" / "hydrostatic.toml",
-                          [f"scene.tank_width={side:.4f}", f"scene.column_width={side:.4f}",
-                           f"scene.column_height={side:.4f}", f"scene.wall_height={side + 0.05:.4f}"])
+                          [f"scene.tank_width={side}", f"scene.column_width={side}",
+                           f"scene.column_height={side}", f"scene.wall_height={wall}"])
         scene = scenes.build(cfg)
         st, p, prm = scene.static, scene.particles, scene.params
         grid = neighbors.make_grid(st.domain_lo, st.domain_hi, st.cutoff)
