@@ -10,7 +10,8 @@ Two measurements, in one process:
   column still high). On that state the step is cut after each of its stages
   (:func:`jsph.step.make_step`), each prefix compiled (``jsph.jit``) and run 50 times in a
   ``lax.scan`` (median of ``--repeats`` scans, all prefixes timed round by round); a stage's
-  cost is the difference of two successive prefixes, good to a few tenths of a ms. (A stage compiled alone on constant inputs would be measured short:
+  cost is the difference of two successive prefixes. A prefix keeps every output so far,
+  which the step does not, so the stages sum to more than the step: read the shares. (A stage compiled alone on constant inputs would be measured short:
   XLA hoists whatever does not depend on the scanned state out of the loop.)
 * **Unit costs** of the operations every pass is made of, at the scene's own sizes: one
   gathered element of a gather-multiply-reduce over ``[M, K]``, one scattered element of a
