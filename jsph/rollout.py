@@ -304,8 +304,8 @@ def check_start(particles: Particles, static: Static):
     if bad.size:
         raise ValueError(f"start state: particle {bad[0]} at {pos[bad[0]].tolist()} m is outside "
                          f"the domain {static.domain_lo} - {static.domain_hi} m")
-    side = int(np.sum(np.asarray(side_wall_images(particles.position[static.n_moving:],
-                                                  static.tank)[1])))
+    walls = jnp.asarray(particles.position)[static.n_moving:]
+    side = int(np.sum(np.asarray(side_wall_images(walls, static.tank)[1])))
     if side != static.n_side_walls:
         raise ValueError(f"start state: {side} side-wall particles, but static.n_side_walls = "
                          f"{static.n_side_walls} (build Static with the scene's walls)")
