@@ -24,8 +24,8 @@ import numpy as np
 from jax import lax
 
 from . import diagnostics, neighbors, probes, xla
-from .physics.walls import side_wall_images
 from .state import SEDIMENT, Params, Particles, Static
+from .scenes import count_side_walls
 from .step import make_step, phase_properties
 
 # fault bits of the per-step fault word
@@ -304,8 +304,7 @@ def check_start(particles: Particles, static: Static):
     if bad.size:
         raise ValueError(f"start state: particle {bad[0]} at {pos[bad[0]].tolist()} m is outside "
                          f"the domain {static.domain_lo} - {static.domain_hi} m")
-    walls = jnp.asarray(particles.position)[static.n_moving:]
-    side = int(np.sum(np.asarray(side_wall_images(walls, static.tank)[1])))
+    side = count_side_walls(np.asarray(particles.position)[static.n_moving:], static.tank)
     if side != static.n_side_walls:
         raise ValueError(f"start state: {side} side-wall particles, but static.n_side_walls = "
                          f"{static.n_side_walls} (build Static with the scene's walls)")
