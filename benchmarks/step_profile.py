@@ -139,7 +139,7 @@ def stages(t_profile: float, repeats: int) -> dict:
             out.append((p_new, solve))
             if upto == "solve":
                 return out
-            velocity = stepmod.correct(state, pred, p_new, scheme, walls)
+            velocity = stepmod.correct(state, pred, p_new, params, st, scheme, walls)
             out.append(velocity)
             if upto == "correct":
                 return out

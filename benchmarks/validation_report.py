@@ -81,13 +81,14 @@ def _simulate(scene, t_end=None):
     return final, traj, time.perf_counter() - start
 
 
-def tank_convergence(depths=TANK_DEPTHS, t_end=TANK_CONVERGENCE_T_END) -> dict:
-    """The tank at rest at dx = H/n for each n of ``depths`` to ``t_end``: the pressure L2
-    against the physical surface and against the P = 0 row, and the bed row's error."""
-    from jsph import kernels, run as run_mod
+def tank_convergence(depths=TANK_DEPTHS, t_end=TANK_CONVERGENCE_T_END, overrides=()) -> dict:
+    """The tank at rest at dx = H/n for each n of ``depths`` to ``t_end`` (with the config
+    ``overrides``): the pressure L2 against the physical surface, the bed row's error and
+    the bulk pressure slope."""
+    from jsph import run as run_mod
     runs = []
     for n in depths:
-        scene = _scene("hydrostatic.toml", [f"time.t_end={t_end!r}"], dx=1.0 / n)
+        scene = _scene("hydrostatic.toml", [f"time.t_end={t_end!r}", *overrides], dx=1.0 / n)
         final, traj, seconds = _simulate(scene)
         rows = {r["quantity"]: r["mean"] for r in
                 run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)}
@@ -97,13 +98,11 @@ def tank_convergence(depths=TANK_DEPTHS, t_end=TANK_CONVERGENCE_T_END) -> dict:
         bulk = (y0 > 3 * dx) & (y0 < scene.geometry.column_height - 3 * dx)  # 3 rows off both ends
         rho_g = float(scene.particles.rest_density[0]) * float(scene.params.gravity)
         slope = -float(np.polyfit(y[bulk], np.asarray(final.pressure)[:m][bulk], 1)[0]) / rho_g
-        moment = float(kernels.lattice_gradient_moment(float(scene.params.kappa) * dx, dx))
         runs.append(dict(cells=n, dx=dx, n_moving=m,
                          t_end=float(final.time), fault=traj.fault_message or None,
                          l2=rows["pressure L2 rel. error"],
-                         l2_row=rows["pressure L2, P = 0 on the top row"],
                          bed=rows["bottom-row pressure rel. error"], slope=slope,
-                         gradient_moment=moment, wall_time_s=seconds))
+                         wall_time_s=seconds))
     return dict(config="configs/hydrostatic.toml", runs=runs)
 
 
@@ -140,10 +139,11 @@ def first_step(dx: float) -> dict:
     final, traj, seconds = _simulate(scene, t_end=1e-3)
     m = scene.static.n_moving
     x, y = np.asarray(scene.particles.position[:m], float).T
-    width, height = x.max(), y.max()  # the P = 0 face column and top row
+    # the column's physical face and top, half a spacing outside its outer particles
+    width, height = x.max() + 0.5 * dx, y.max() + 0.5 * dx
     exact = validation.dam_break_initial_pressure(x, y, width, height)
     p = np.asarray(final.pressure[:m], float)
-    upper_face = (x > width - 0.1 * dx) & (y > 0.5 * height)
+    upper_face = (x > x.max() - 0.1 * dx) & (y > 0.5 * height)
     accel = np.asarray(final.velocity[:m, 0], float)[upper_face] / float(final.time) / 9.81
     accel_exact = validation.dam_break_face_acceleration(y[upper_face], width, height) / 9.81
     return dict(dx=dx, n_moving=m, steps=traj.steps, fault=traj.fault_message or None,
@@ -221,22 +221,20 @@ def _order(coarse: float, fine: float, coarse_dx: float, fine_dx: float) -> str:
 
 
 def tank_convergence_md(r: dict) -> str:
-    lines = ["| H/dx | moving particles | L2 vs the physical surface | order | "
-             "L2 vs the P = 0 row | bed row | bulk slope / (rho g) | 1 / M | status |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| H/dx | moving particles | L2 vs the physical surface | order | bed row | "
+             "bulk slope / (rho g) | status |",
+             "|---|---|---|---|---|---|---|"]
     prev = None
     for row in r["runs"]:
         order = "-" if prev is None else _order(prev["l2"], row["l2"], prev["dx"], row["dx"])
         status = "completed" if row["fault"] is None else row["fault"]
-        lines.append(f"| {row['cells']} | {row['n_moving']} | {100 * row['l2']:.2f} % | {order} | "
-                     f"{100 * row['l2_row']:.2f} % | {100 * row['bed']:.2f} % | "
-                     f"{row['slope']:.4f} | {1.0 / row['gradient_moment']:.4f} | {status} |")
+        lines.append(f"| {row['cells']} | {row['n_moving']} | {100 * row['l2']:.3f} % | {order} | "
+                     f"{100 * row['bed']:.3f} % | {row['slope']:.4f} | {status} |")
         prev = row
     return ("\n".join(lines) + f"\n\n`{r['config']}` at each dx to "
             f"t = {r['runs'][0]['t_end']:.3g} s, float32; the errors of the last frame. Bulk slope: "
             "a straight fit of the pressure against y, three rows off the bed and the surface. "
-            "M: `jsph.kernels.lattice_gradient_moment`, the difference-form gradient of a linear "
-            "field on the full lattice over the exact one. Written by "
+            "Written by "
             "`benchmarks/validation_report.py`.\n")
 
 
@@ -250,8 +248,10 @@ def first_step_md(r: dict) -> str:
                      f"{row['face_accel_g']:+.3f} | {row['face_accel_exact_g']:+.3f} |")
         prev = row
     return ("\n".join(lines) + "\n\nOne step (dt = `time.dt_max`) of `configs/dam_break.toml`; "
-            "the L2 error is over all water particles, with P = 0 on the face column and the top "
-            "row. Written by `benchmarks/validation_report.py`.\n")
+            "the L2 error is over all water particles, against the potential flow of the "
+            "physical column (its face and top half a spacing outside the face column and the "
+            "top row); the exact acceleration is the face's. Written by "
+            "`benchmarks/validation_report.py`.\n")
 
 
 def seed_md(r: dict) -> str:

@@ -78,3 +78,26 @@ def lattice_gradient_moment(h, dx, layers: int = 4):
     gx, gy = jnp.meshgrid(idx, idx)
     r_ab = -jnp.stack([gx.ravel(), gy.ravel()], axis=-1) * dx  # r_a - r_b, a at the origin
     return jnp.sum(-r_ab[:, 0] * grad_w(r_ab, h)[:, 0]) * dx * dx
+
+
+def half_lattice_sums(depth, h, dx, eta, layers: int = 4):
+    """Sums over the lattice points beyond a flat surface at ``depth`` [M] m above a particle
+    (the rows at ``zeta = depth + dx/2 + k dx``, k >= 0, every column; a at the origin, the
+    surface's normal along +y): the ghost points of the physical surface
+    (:func:`jsph.physics.surface.physical_surface`). Returns ``(shao, gradient, moment)`` [M]:
+    ``sum -F_aj zeta_j`` [1/m^3] (Shao's factor ``F``, :mod:`jsph.pairs`), the normal
+    component of ``sum grad_a W_aj`` [1/m^3] (>= 0, towards the air) and the normal-normal
+    component of ``sum (x_j - x_a) grad_a W_aj^T`` [1/m^2] (>= 0); multiply by the ghosts'
+    volume. ``layers`` must cover the support: ``layers * dx >= 2 h``."""
+    dtype = jnp.result_type(depth, h, float)
+    cols = jnp.arange(-layers, layers + 1, dtype=dtype) * dx
+    rows = jnp.arange(0, layers + 1, dtype=dtype) * dx
+    zeta = depth[..., None, None] + 0.5 * dx + rows[:, None]          # [M, rows, 1]
+    xi = jnp.broadcast_to(cols[None, :], zeta.shape[:-1] + cols.shape)  # [M, rows, cols]
+    zeta = jnp.broadcast_to(zeta, xi.shape)
+    r = jnp.sqrt(xi * xi + zeta * zeta)
+    dw = dw_dr(r, h)  # r > 0: zeta >= dx / 2
+    shao = jnp.sum(-dw * r / (r * r + eta * eta) * zeta, axis=(-2, -1))
+    gradient = jnp.sum(-dw * zeta / r, axis=(-2, -1))
+    moment = jnp.sum(-dw * zeta * zeta / r, axis=(-2, -1))
+    return shao, gradient, moment

@@ -5,7 +5,7 @@
     state = predicted_state(predicted, ...)            density by summation, free surface (8),
                                                        clusters, the walls at r*
     pressure, solve = pressure_solve(state, ...)       (17)-(18)  source, PPE, CG
-    velocity = correct(state, pressure, ...)           (16), (19), doubling (10)-(11)
+    velocity = correct(state, pressure, ...)           (16), (19), the surface's gradient
     moved = move_and_shift(predicted, velocity, ...)   (20), Fickian shifting
     info = step_info(...)                              diagnostics
 
@@ -24,8 +24,8 @@ import jax.numpy as jnp
 
 from . import kernels, schemes
 from .neighbors import NeighborList, max_displacement
-from .pairs import Pairs, pair_geometry
-from .physics import density, ppe, pressure, shifting, viscosity
+from .pairs import ETA_FACTOR, Pairs, pair_geometry
+from .physics import density, ppe, shifting, surface, viscosity
 from .physics.surface import FreeSurface
 from .physics.walls import WallTerms
 from .state import SEDIMENT, Params, Particles, Static
@@ -84,10 +84,14 @@ def phase_properties(particles: Particles, params: Params, fluid_mass, fluid_res
                              density=density.astype(dtype))
 
 
+def _lattice_layers(static: Static) -> int:
+    return int(2 * static.kappa_max) + 2
+
+
 def reference_number_density(params: Params, static: Static):
     """``sigma0(h)`` of the full-support lattice, 1/m^2 (differentiable in kappa)."""
     h = params.kappa * static.dx
-    return kernels.lattice_number_density(h, static.dx, layers=int(2 * static.kappa_max) + 2)
+    return kernels.lattice_number_density(h, static.dx, layers=_lattice_layers(static))
 
 
 def time_step(particles: Particles, params: Params, static: Static, t_stop=jnp.inf):
@@ -137,13 +141,16 @@ class PredictedState(NamedTuple):
     """The predicted configuration: ``pairs`` at r* (walls where the wall model puts
     them), ``sigma`` [M] 1/m^2 and ``density`` [M] kg/m^3 by summation, the marks of the
     free surface (:class:`~jsph.physics.surface.FreeSurface`), the walls' terms
-    (:class:`~jsph.physics.walls.WallTerms`) and ``wall_velocity`` [2] m/s."""
+    (:class:`~jsph.physics.walls.WallTerms`), ``wall_velocity`` [2] m/s and, for a scheme
+    with the physical-surface condition, the sums over each row's ghost points
+    (:func:`jsph.kernels.half_lattice_sums`; else None)."""
     pairs: Pairs
     sigma: jax.Array
     density: jax.Array
     surface: FreeSurface
     walls: WallTerms
     wall_velocity: jax.Array
+    ghost_sums: tuple | None
 
 
 class Moved(NamedTuple):
@@ -194,35 +201,65 @@ def predicted_state(predicted: Predicted, particles: Particles, neighbors: Neigh
                                   r_n=predicted.r_n, r_star=predicted.r_star, idx=neighbors.idx,
                                   sigma=sigma, density=rho, pressure_prev=particles.pressure[:m],
                                   gravity=params.gravity)
+    ghost_sums = None
+    if scheme.surface_diagonal is not None:
+        marks = surface.physical_surface(pairs, sigma, marks, static.dx, wall_terms.air_pair)
+        h = params.kappa * static.dx
+        ghost_sums = kernels.half_lattice_sums(marks.distance, h, static.dx, ETA_FACTOR * h,
+                                               layers=_lattice_layers(static))
     return PredictedState(pairs=pairs, sigma=sigma, density=rho, surface=marks,
-                          walls=wall_terms, wall_velocity=wall_velocity)
+                          walls=wall_terms, wall_velocity=wall_velocity, ghost_sums=ghost_sums)
+
+
+def _surface_condition(state: PredictedState, predicted: Predicted, density, scheme):
+    """The scheme's free-surface condition in the PPE: ``(diagonal [M], wall_scale [M, K])``,
+    or ``(None, None)`` (P = 0 rows, eliminated). The ghost points of the physical surface
+    take the place of the side-wall pairs whose image is in the air."""
+    if scheme.surface_diagonal is None:
+        return None, None
+    diagonal = scheme.surface_diagonal(state.surface, density=density, mass=predicted.mass,
+                                       sigma0=predicted.sigma0, shao=state.ghost_sums[0])
+    air = state.walls.air_pair
+    scale = None if air is None else 1.0 - state.surface.ghost[:, None] * air
+    return diagonal, scale
 
 
 def pressure_solve(state: PredictedState, predicted: Predicted, pressure_guess, params: Params,
                    static: Static, scheme):
     """Eqs. 17-18: the source ``s_a`` (``Static.source``) and the PPE
-    ``div(grad P / rho*) = s`` with Shao's Laplacian, solved by CG with P = 0 on the free
-    surface. Returns pressure [M] Pa and :class:`~jsph.physics.ppe.SolveInfo`."""
+    ``div(grad P / rho) = s`` with Shao's Laplacian, solved by CG; the free-surface condition
+    is the scheme's (``"seed"``: P = 0 on the free-surface particles; ``"jsph"``: P = 0 at
+    the physical surface, half a spacing outside them, with rest-state weights). Returns
+    pressure [M] Pa and :class:`~jsph.physics.ppe.SolveInfo`."""
     pairs, walls = state.pairs, state.walls
     div_u = ppe.velocity_divergence(pairs, predicted.u_star, state.sigma, state.wall_velocity)
     source = ppe.source_term(
         static.source, div_u_star=div_u, dt=predicted.dt, relaxation_time=params.relaxation_time,
         density_error=scheme.density_error(state.sigma, predicted.sigma0, state.surface))
-    return ppe.solve(pairs, density=state.density, mass=predicted.mass, source=source,
+    density, wall_volume, wall_density = scheme.ppe_state(state, predicted)
+    diagonal, wall_scale = _surface_condition(state, predicted, density, scheme)
+    return ppe.solve(pairs, density=density, mass=predicted.mass, source=source,
                      wall_jump=walls.jump, dirichlet=state.surface.dirichlet,
                      pressure_guess=pressure_guess, tol=static.cg_tol, maxiter=static.cg_maxiter,
-                     image=walls.image, wall_volume=walls.wall_volume,
-                     wall_density=walls.wall_density, support_capacity=static.support_capacity)
+                     image=walls.image, wall_volume=wall_volume,
+                     wall_density=wall_density, support_capacity=static.support_capacity,
+                     surface_diagonal=diagonal, wall_scale=wall_scale)
 
 
-def correct(state: PredictedState, predicted: Predicted, p_new, scheme, wall_model):
-    """Eqs. 16, 19: ``u^{n+1} = u* - dt (grad P / rho*)``, the free-surface gradient doubled
-    by the mirrored virtual particle (eqs. 10-11). Returns [M, 2] m/s."""
+def correct(state: PredictedState, predicted: Predicted, p_new, params: Params, static: Static,
+            scheme, wall_model):
+    """Eqs. 16, 19: ``u^{n+1} = u* - dt (grad P / rho*)`` (:attr:`Scheme.pressure_gradient`:
+    at the free surface ``"seed"`` doubles it by the mirrored virtual particle, eqs. 10-11,
+    ``"jsph"`` completes the support with the physical surface's ghost points). Returns
+    [M, 2] m/s."""
+    moment = kernels.lattice_gradient_moment(params.kappa * static.dx, static.dx,
+                                             layers=_lattice_layers(static))
     grad_p = scheme.pressure_gradient(
         state.pairs, state.surface, pressure=p_new, density=state.density, mass=predicted.mass,
-        wall_jump=wall_model.gradient_jump(state.walls, p_new), wall_sigma=state.walls.wall_sigma)
-    doubling = pressure.surface_doubling(state.surface.indicator, state.sigma, predicted.sigma0)
-    return predicted.u_star - predicted.dt * (grad_p * doubling[:, None])
+        wall_jump=wall_model.gradient_jump(state.walls, p_new), wall_sigma=state.walls.wall_sigma,
+        sigma0=predicted.sigma0, ghost_sums=state.ghost_sums, moment=moment,
+        air_pair=state.walls.air_pair)
+    return predicted.u_star - predicted.dt * grad_p
 
 
 def move_and_shift(predicted: Predicted, state: PredictedState, velocity, particles: Particles,
@@ -304,7 +341,7 @@ def make_step(static: Static):
                                 wall_model)
         p_new, solve = pressure_solve(state, predicted, particles.pressure[:m], params, static,
                                       scheme)
-        velocity = correct(state, predicted, p_new, scheme, wall_model)
+        velocity = correct(state, predicted, p_new, params, static, scheme, wall_model)
         moved = move_and_shift(predicted, state, velocity, particles, neighbors, params, static,
                                wall_model)
         new = advance_particles(particles, predicted, moved, p_new, static)

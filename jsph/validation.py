@@ -216,9 +216,6 @@ def dam_break_report(t, x_front, h_column, a, *, gravity=9.81, targets=True) -> 
 # --- hydrostatic tank at rest (one phase, and two-phase stratified) ---
 HYDRO_PRESSURE_L2_TARGET = 0.015       # single phase, against the physical surface; two-phase: 0.03
 HYDRO_PRESSURE_L2_TARGET_TWO_PHASE = 0.03
-#: against the solution of the condition the PPE imposes (P = 0 on the top particle row):
-#: the solver's own error, apart from where it puts the surface
-HYDRO_ROW_L2_TARGET = 0.02
 HYDRO_BOTTOM_TARGET = 0.02
 HYDRO_SPEED_TARGET = 1e-3              # max |u| / sqrt(g H) after HYDRO_SETTLE_TIME
 HYDRO_SETTLE_TIME = 0.5                # s
@@ -226,21 +223,19 @@ HYDRO_DISPLACEMENT_TARGET = 0.1        # max displacement / dx
 HYDRO_INTERFACE_TARGET = 0.5           # interface spread / dx
 
 
-def hydrostatic_pressure_exact(position, rest_density, dx, gravity, *, from_top_row=False):
+def hydrostatic_pressure_exact(position, rest_density, dx, gravity):
     """Exact hydrostatic pressure of a layered lattice at rest, Pa: ``g int rho dz`` from the
     water's physical surface down, which lies half a spacing above the top particle row (each
     particle stands for its dx x dx cell: 36 rows x dx fill the 1 m of the tank at rest), the
     top cell's density from there to its particle, trapezoidal between rows
-    (``rho0 g (H - y)`` for one phase, H the water depth). ``position`` [n, 2] on the lattice.
-    ``from_top_row``: from the top particle row instead, where the PPE puts P = 0 (the
-    solution of the condition the solver imposes, half a spacing low)."""
+    (``rho0 g (H - y)`` for one phase, H the water depth). ``position`` [n, 2] on the lattice."""
     column = np.floor(position[:, 0] / dx).astype(int)
     p = np.zeros(len(position))
     for c in np.unique(column):
         idx = np.flatnonzero(column == c)
         idx = idx[np.argsort(-position[idx, 1])]
         seg = 0.5 * (rest_density[idx][1:] + rest_density[idx][:-1]) * np.diff(-position[idx, 1])
-        top = 0.0 if from_top_row else 0.5 * dx * rest_density[idx[0]]
+        top = 0.5 * dx * rest_density[idx[0]]
         p[idx] = gravity * (top + np.r_[0.0, np.cumsum(seg)])
     return p
 
@@ -255,8 +250,6 @@ def hydrostatic_report(frames, series, rest_density, kind, n_moving, dx, gravity
     kind = np.asarray(kind)[:n_moving]
     exact = hydrostatic_pressure_exact(pos[0], rest, dx, gravity)
     l2 = float(np.sqrt(np.sum((p_end - exact) ** 2) / np.sum(exact**2)))
-    row_exact = hydrostatic_pressure_exact(pos[0], rest, dx, gravity, from_top_row=True)
-    l2_row = float(np.sqrt(np.sum((p_end - row_exact) ** 2) / np.sum(row_exact**2)))
     bottom = pos[0, :, 1] < pos[0, :, 1].min() + 0.5 * dx
     bottom_err = float(abs(p_end[bottom].mean() - exact[bottom].mean()) / exact[bottom].mean())
     settled = t >= HYDRO_SETTLE_TIME
@@ -271,7 +264,6 @@ def hydrostatic_report(frames, series, rest_density, kind, n_moving, dx, gravity
 
     l2_target = HYDRO_PRESSURE_L2_TARGET_TWO_PHASE if two_phase else HYDRO_PRESSURE_L2_TARGET
     rows = [row("pressure L2 rel. error", l2, l2_target),
-            row("pressure L2, P = 0 on the top row", l2_row, HYDRO_ROW_L2_TARGET),
             row("bottom-row pressure rel. error", bottom_err, HYDRO_BOTTOM_TARGET),
             row(f"max |u|/sqrt(gH), t >= {HYDRO_SETTLE_TIME:g} s", speed, HYDRO_SPEED_TARGET),
             row("max displacement / dx", disp, HYDRO_DISPLACEMENT_TARGET),
@@ -306,8 +298,9 @@ def dam_break_initial_pressure(x, y, width, height, rho=1000.0, gravity=9.81, n_
     The face accelerates at ``(2 g / height) sum_n cos(k_n y) tanh(k_n width) / k_n``,
     which diverges like ``(2 g / pi) ln(1/y)`` at the toe (:func:`dam_break_face_acceleration`).
 
-    For a particle lattice pass the P = 0 rows as ``width`` and ``height`` (the face column
-    and the top row, dx/2 inside the geometric column). ``x``, ``y`` in m."""
+    For a particle lattice pass the physical column: ``width`` and ``height`` half a spacing
+    outside the face column and the top row, where scheme ``"jsph"`` puts P = 0. ``x``,
+    ``y`` in m."""
     x = np.asarray(x, float)[..., None]
     y = np.asarray(y, float)[..., None]
     k = (2 * np.arange(n_terms) + 1) * np.pi / (2 * height)

@@ -263,3 +263,33 @@ def test_lattice_gradient_moment_is_the_gradient_of_a_linear_field_and_tends_to_
         assert moment == pytest.approx(explicit, rel=1e-5)
     assert abs(float(kernels.lattice_gradient_moment(1.3, 1.0)) - 1.0) > 0.005
     assert abs(float(kernels.lattice_gradient_moment(3.0, 1.0, layers=8)) - 1.0) < 5e-4
+
+
+@pytest.mark.parametrize("kappa", [1.2, 1.3, 1.5])
+def test_half_lattice_sums_are_the_lattice_beyond_a_flat_surface(kappa):
+    """The ghost points of the physical surface (jsph.physics.surface): beyond a surface
+    dx/2 above a lattice particle they are the lattice's upper half without its own row, so
+    their normal moment is half the full lattice's M, their gradient sum is the full
+    lattice's rows above, and their Shao sum is the full lattice's minus the rows at and
+    below; nothing is left once the surface is out of the support (d >= 2h - dx/2)."""
+    with jax.enable_x64(True):
+        _check_half_lattice_sums(kappa)
+
+
+def _check_half_lattice_sums(kappa):
+    dx, h = 1.0, kappa
+    eta = 0.1 * h
+    shao, grad, moment = (float(v[0]) for v in kernels.half_lattice_sums(
+        jnp.asarray([0.5 * dx], jnp.float64), h, dx, eta, layers=5))
+    assert moment == pytest.approx(float(kernels.lattice_gradient_moment(h, dx, layers=5)) / 2,
+                                   rel=1e-12)
+    i, j = np.meshgrid(np.arange(-5, 6), np.arange(-5, 6))
+    r = np.hypot(i, j) * dx
+    up = j > 0
+    dw = np.asarray(kernels.dw_dr(jnp.asarray(r[up]), h))
+    assert grad == pytest.approx(float(np.sum(-dw * j[up] * dx / r[up])), rel=1e-12)
+    assert shao == pytest.approx(float(np.sum(-dw * r[up] / (r[up] ** 2 + eta**2) * j[up] * dx)),
+                                 rel=1e-12)
+    beyond = kernels.half_lattice_sums(jnp.asarray([2 * h - 0.5 * dx], jnp.float64), h, dx, eta,
+                                       layers=5)
+    assert all(float(v[0]) == 0.0 for v in beyond)

@@ -58,8 +58,8 @@ def test_probe_table_round_trips_through_the_resolved_config():
 def test_probes_on_a_tank_at_rest_read_its_depth_and_its_hydrostatic_pressure():
     """A level gauge reads the water depth H (the weights are a partition of unity on the
     lattice); pressure sensors on the bed and on a side wall read the hydrostatic pressure
-    of the PPE's own surface (P = 0 on the top particle row, dx/2 below the water's
-    surface) within its solution error, every step after the start transient."""
+    of the water's physical surface (dx/2 above the top particle row, where scheme "jsph"
+    puts P = 0) within 2 %, every step after the start transient."""
     cfg = config.loads(TANK + _probe("bed", "pressure", 0.2, 0.0, size=0.04)
                        + _probe("wall", "pressure", 0.4, 0.1, size=0.04)
                        + _probe("depth", "level", 0.13, 0.0) + _probe("upper", "level", 0.2, 0.1))
@@ -69,7 +69,7 @@ def test_probes_on_a_tank_at_rest_read_its_depth_and_its_hydrostatic_pressure():
     _, traj = rollout.simulate(scene, progress=False)
     table = probes.table(scene.probe_names, traj.series)
     assert table["t"].shape == table["bed"].shape == (traj.steps,)
-    rho_g, h_rows = 1000.0 * 9.81, 0.4 - 0.5 * 0.02
+    rho_g, h_rows = 1000.0 * 9.81, 0.4
     np.testing.assert_allclose(table["depth"], 0.4, rtol=0, atol=2e-4)
     np.testing.assert_allclose(table["upper"], 0.3, rtol=0, atol=2e-4)
     settled = table["t"] >= 0.01  # the first PPE solve is 2 % low next to the side walls

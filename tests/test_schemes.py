@@ -46,9 +46,11 @@ def test_each_option_value_runs_the_released_column(option):
 
 
 def _released_peak(scene):
-    """Peak of the exact t = 0+ pressure of the released column on its particles, Pa."""
+    """Peak of the exact t = 0+ pressure of the released column on its particles, Pa (the
+    column's physical face and top half a spacing outside its outer particles)."""
     x, y = np.asarray(scene.particles.position[:scene.static.n_moving], float).T
-    return float(validation.dam_break_initial_pressure(x, y, x.max(), y.max()).max())
+    half = 0.5 * scene.geometry.dx
+    return float(validation.dam_break_initial_pressure(x, y, x.max() + half, y.max() + half).max())
 
 
 def test_seed_scheme_fails_on_the_dam_break_where_jsph_holds():

@@ -149,23 +149,23 @@ def test_long_run_completes_ten_seconds(long_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="shifting adds energy in the first impact: measured "
-                   "7.96e-3 E0 above the running minimum at t = 0.39 s (4.3e-3 at 0.17 s "
-                   "with shifting off; docs/stability.md)")
+@pytest.mark.xfail(strict=True, reason="energy rises in the first impact: measured "
+                   "2.13e-3 E0 above the running minimum at t = 0.28 s (1.65e-3 with shifting "
+                   "off; 7.96e-3 with P = 0 on the surface particles; docs/stability.md)")
 def test_long_run_injects_no_energy(long_run):
     assert long_run["energy_rise_max"] <= 1e-3
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the volume error is 1.01 % at t = 1.0 s, on its way "
-                   "down: within 0.12 % from 2 s on (docs/stability.md)")
+@pytest.mark.xfail(strict=True, reason="the volume error after 1 s is 1.49 % (1.01 % with "
+                   "P = 0 on the surface particles; docs/stability.md)")
 def test_long_run_volume_within_one_percent_after_one_second(long_run):
     assert long_run["volume_error_after_1s"] <= 0.01
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="free-surface particles at P = 0 cluster side by side: "
-                   "closest pair 0.03 dx at t = 7.05 s, below 0.4 dx from t = 0.5 s on "
-                   "(docs/stability.md)")
+@pytest.mark.xfail(strict=True, reason="surface particles close side by side once the "
+                   "sloshing has decayed: closest pair 0.11 dx at t = 9.70 s (0.41-0.44 dx from "
+                   "2 to 5 s; 0.03 dx with P = 0 on the surface particles; docs/stability.md)")
 def test_long_run_has_no_clustering(long_run):
     assert long_run["closest_pair_min"] >= 0.4

@@ -293,7 +293,9 @@ def test_stretched_interior_is_flagged_by_the_density_threshold_only(kappa):
                   (marks["seed"], marks["jsph"]))
     assert np.all(seed["free_surface"][depth >= 3])            # holes inside the water
     np.testing.assert_array_equal(jsph["free_surface"], depth == 0)
-    np.testing.assert_array_equal(jsph["dirichlet"] > 0.5, depth == 0)
+    assert not np.any(jsph["dirichlet"] > 0.5)  # the surface's condition is its ghost points
+    ghost = np.asarray(surface.physical_surface(pairs, sigma, marks["jsph"], DX).ghost)
+    np.testing.assert_array_equal(ghost > 0.5, jsph["cut_support"])
     np.testing.assert_array_equal(jsph["below_threshold"], seed["free_surface"])
     assert not np.any(jsph["cluster"])
     support = 2 * kappa / 1.04  # kernel support in lattice spacings
@@ -304,11 +306,22 @@ def test_stretched_interior_is_flagged_by_the_density_threshold_only(kappa):
 
 @pytest.mark.parametrize("scheme", sorted(DETECTORS))
 def test_flat_block_detectors_flag_the_top_row(scheme):
-    """On the lattice at rest both detectors give the same marks: the top row P = 0 and its
-    support (two rows below at h = 1.3 dx) cut."""
+    """On the lattice at rest both detectors flag the same top row, and its support (two rows
+    below at h = 1.3 dx) is cut. Scheme "seed" puts P = 0 on it; scheme "jsph" sees the
+    physical surface dx/2 above it, from the top row and from the two rows below, at
+    0.5, 1.5 and 2.5 dx along the vertical."""
     pairs, sigma, sigma0, interior, i, j, m = block(1.3)
     marks = DETECTORS[scheme](pairs, sigma, sigma0, BETA, mode="hard", width=0.01)
     np.testing.assert_array_equal(np.asarray(marks.free_surface), j == TOP)
-    np.testing.assert_array_equal(np.asarray(marks.dirichlet), (j == TOP).astype(float))
+    p_zero = (j == TOP) if scheme == "seed" else np.zeros_like(j, bool)
+    np.testing.assert_array_equal(np.asarray(marks.dirichlet), p_zero.astype(float))
     np.testing.assert_array_equal(np.asarray(marks.cut_support), j >= TOP - 2)
+    if scheme == "jsph":  # where its surface is, seen from each row
+        marks = surface.physical_surface(pairs, sigma, marks, DX)
+        np.testing.assert_array_equal(np.asarray(marks.ghost), (j >= TOP - 2).astype(float))
+        cut = (j >= TOP - 2) & (i >= 3) & (i <= i.max() - 3)  # 2h off the walls above it
+        np.testing.assert_allclose(np.asarray(marks.distance)[cut] / DX,
+                                   0.5 + (TOP - j[cut]), atol=1e-4)
+        np.testing.assert_allclose(np.asarray(marks.normal)[cut], [[0.0, 1.0]] * cut.sum(),
+                                   atol=1e-3)
     np.testing.assert_array_equal(np.asarray(marks.interior), interior)

@@ -50,7 +50,7 @@ def test_members_equal_their_own_runs_when_one_faults_and_the_lists_grow():
         assert _max_frame_gap(got, alone) < 1e-3 * cfg.scene.dx  # float32 round-off, m
         np.testing.assert_allclose(got.series["front"], alone.series["front"], rtol=0, atol=1e-6)
     assert result.faults[1] & rollout.FAULT_SKIN and "member 1" in result[1].fault_message
-    assert float(result[1].final.time) == pytest.approx(0.065, abs=1e-6)
+    assert float(result[1].final.time) == pytest.approx(0.070, abs=1e-6)  # its own run: 0.070 s
     assert result.completed.tolist() == [True, False, True]
 
 

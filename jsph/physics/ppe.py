@@ -88,6 +88,32 @@ def pair_weights(pairs: Pairs, density, mass, wall_volume=None, wall_density=Non
     return w_moving, w_wall
 
 
+def predicted_state_weights(state, predicted):
+    """Scheme ``"seed"``: the PPE's densities and volumes are the predicted ones (Shao & Lo):
+    ``(rho* [M], wall volume [M, K] or None, wall density [M, K] or None)``."""
+    return state.density, state.walls.wall_volume, state.walls.wall_density
+
+
+def rest_state_weights(state, predicted):
+    """Scheme ``"jsph"``: the PPE's densities and volumes are each phase's rest values,
+    ``rho0_a = m_a sigma0``, ``V = 1/sigma0`` (the walls' too: an image wall has the rest
+    density of the fluid at its image). Near the free surface ``sigma*`` is low by
+    truncation, which inflates ``V = 1/sigma*`` and deflates ``rho*``: with the predicted
+    values the surface rows' weights grow towards the surface (at h = 1.3 dx the row weight
+    is 24 % above the bulk's on the top row) and the Laplacian of a linear field is not
+    zero one row in; with the rest values the weights are geometric (Shao's ``F_ab``
+    times constants), which the physical-surface condition needs
+    (:func:`jsph.physics.surface.physical_surface_diagonal`). Returns as
+    :func:`predicted_state_weights`."""
+    sigma0 = predicted.sigma0
+    walls = state.walls
+    wall_volume = wall_density = None
+    if walls.wall_volume is not None:
+        wall_volume = jnp.full_like(walls.wall_volume, 1.0 / sigma0)
+        wall_density = walls.wall_density * sigma0 / walls.wall_sigma
+    return predicted.mass * sigma0, wall_volume, wall_density
+
+
 def velocity_divergence(pairs: Pairs, velocity, sigma, wall_velocity):
     """``div u_a = -sum_b V_b (u_a - u_b) . grad_a W_ab``, ``V_b = 1/sigma_b``; walls are
     mirror images with ``V = 1/sigma_a`` moving at ``wall_velocity`` [2]. Returns [M] 1/s."""
@@ -188,16 +214,21 @@ def _pcg(matvec, b, inv_diag, threshold_norm, maxiter):
 
 
 def operator(pairs: Pairs, *, density, mass, dirichlet, image=None, wall_volume=None,
-             wall_density=None, support_capacity: int | None = None):
-    """The PPE matrix ``A = (I-S) L (I-S) + S`` as a matvec (module docstring; arguments as
-    :func:`solve`). Returns ``(matvec, diag, w_wall, overflow)``: ``matvec(q)`` [M] -> [M],
+             wall_density=None, support_capacity: int | None = None, surface_diagonal=None,
+             wall_scale=None):
+    """The PPE matrix ``A = (I-S) (L + D) (I-S) + S`` as a matvec (module docstring; arguments
+    as :func:`solve`). Returns ``(matvec, diag, w_wall, overflow)``: ``matvec(q)`` [M] -> [M],
     the diagonal [M] (Jacobi preconditioner), the wall-pair weights [M, K] of the known
     (bed/lid) jumps on the right-hand side (zero on the image pairs) and the row-capacity
     overflow flag of :func:`support_rows`."""
     w_moving, w_wall = pair_weights(pairs, density, mass, wall_volume, wall_density)
+    if wall_scale is not None:
+        w_wall = w_wall * wall_scale
     m = density.shape[0]
     keep = 1.0 - dirichlet
     row_weight = jnp.sum(w_moving, axis=1)
+    if surface_diagonal is not None:
+        row_weight = row_weight + surface_diagonal
     columns, weights, overflow = support_rows(pairs, w_moving, support_capacity)
     if image is None:
         image_term = None
@@ -229,7 +260,7 @@ def operator(pairs: Pairs, *, density, mass, dirichlet, image=None, wall_volume=
 
 def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure_guess,
           tol: float, maxiter: int, image=None, wall_volume=None, wall_density=None,
-          support_capacity: int | None = None):
+          support_capacity: int | None = None, surface_diagonal=None, wall_scale=None):
     """Solve the PPE for the moving particles' pressure [M] Pa.
 
     Args:
@@ -244,6 +275,10 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
       wall_volume, wall_density: optional [M, K] wall volume and density (see
         :func:`pair_weights`);
       dirichlet: [M] indicator S in [0, 1] (1: P = 0);
+      surface_diagonal: optional [M] >= 0, a diagonal added to the Laplacian's rows (the
+        physical-surface condition, :func:`jsph.physics.surface.physical_surface_diagonal`);
+      wall_scale: optional [M, K] factor on the wall pairs' weights (the physical surface
+        replaces the side-wall pairs whose image is in the air by its ghost points);
       support_capacity: row capacity of the packed matrix (:func:`support_rows`; None: K);
       pressure_guess: [M] warm start (previous pressure), used as a correction from
         zero so the implicit adjoint solve is not corrupted (a warm start passed into the
@@ -252,7 +287,8 @@ def solve(pairs: Pairs, *, density, mass, source, wall_jump, dirichlet, pressure
     """
     matvec, diag, w_wall, overflow = operator(
         pairs, density=density, mass=mass, dirichlet=dirichlet, image=image,
-        wall_volume=wall_volume, wall_density=wall_density, support_capacity=support_capacity)
+        wall_volume=wall_volume, wall_density=wall_density, support_capacity=support_capacity,
+        surface_diagonal=surface_diagonal, wall_scale=wall_scale)
     keep = 1.0 - dirichlet
     rhs = keep * (-(mass / density) * source + jnp.sum(w_wall * wall_jump, axis=1))
     inv_diag = lax.stop_gradient(jnp.where(diag > 0.0, 1.0 / jnp.where(diag > 0, diag, 1.0), 1.0))

@@ -11,10 +11,10 @@
 Scheme ``"seed"`` uses the symmetric form everywhere (:func:`symmetric_gradient`). Scheme
 ``"jsph"`` (:func:`split_gradient`) uses each form where it is the accurate one:
 
-* the symmetric form on the rows the free surface cuts: at a flat surface (P_a = 0) its sum
-  ``sum_b P_b/(m sigma_b^2) grad W`` is exactly half of ``grad P / rho`` and the mirror
-  doubling makes it exact, while the difference form's ``1/rho_a`` carries the truncated
-  ``sigma_a`` and overshoots; one row down the support is still cut;
+* on the rows that see the free surface, the physical-surface form
+  (:func:`physical_surface_form`): the symmetric form completed by the ghost points of the
+  surface half a spacing outside the surface particles, over the rest density;
+* the symmetric form on the other rows the free surface cuts;
 * the symmetric form at phase interfaces (the multi-phase-consistent form) and next to
   walls: a mirror or image wall carries the particle's own pressure (plus the hydrostatic
   jump), so in the difference form ``P_w - P_a`` does not grow as a particle approaches the
@@ -27,10 +27,12 @@ Scheme ``"seed"`` uses the symmetric form everywhere (:func:`symmetric_gradient`
 * tensile-instability control: a row at ``P_a < 0`` always takes the difference form, so
   negative pressure does not pull particles into pairs.
 
-Free-surface particles (P = 0, one-sided support) have their gradient doubled by the
-mirrored virtual particle at ``2 r_a - r_b`` with pressure ``-P_b`` (seed eqs. 10-11),
-i.e. a factor ``(1 + s_a)`` (:func:`surface_doubling`); skipped for sparse particles
-(``sigma < sigma0 / 3``, spray) where it would overestimate.
+The whole gradient of scheme ``"jsph"`` is divided by the kernel's lattice moment ``M``
+(:func:`jsph.kernels.lattice_gradient_moment`), so that it is exact for a linear field on
+the rest lattice. Scheme ``"seed"``'s free-surface particles (P = 0, one-sided support)
+have their gradient doubled by the mirrored virtual particle at ``2 r_a - r_b`` with
+pressure ``-P_b`` (seed eqs. 10-11), i.e. a factor ``(1 + s_a)`` (:func:`surface_doubling`);
+skipped for sparse particles (``sigma < sigma0 / 3``, spray) where it would overestimate.
 """
 from __future__ import annotations
 
@@ -109,16 +111,61 @@ def difference_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_si
     return jnp.sum(diff[..., None] * pairs.grad_w, axis=1)
 
 
-def symmetric_gradient(pairs: Pairs, surface, **terms):
-    """Scheme ``"seed"``: the symmetric form on every particle (seed eq. 16)."""
-    return symmetric_form(pairs, **terms)
+def physical_surface_form(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
+                          wall_sigma=None, sigma0, gradient, moment, air_pair=None):
+    """The gradient on the rows that see the physical surface, with its ghost points
+    (:func:`jsph.physics.surface.physical_surface_diagonal`), [M, 2] m/s^2.
+
+    Over the pairs that are there and the ghosts j of the half plane beyond the surface
+    (pressure ``P_j = P_a (1 - zeta_j / d_a)``, volume ``V_0 = 1/sigma0``), divided by the
+    rest density ``m_a sigma0`` (at the surface ``rho*`` is low by truncation, not by
+    expansion): the symmetric form ``sum_b V_b (P_a + P_b) grad_a W_ab`` at ``P_a >= 0``,
+    whose ghosts add ``V_0 (2 P_a gamma_a - P_a mu_a / d_a) n_a``, and the difference form
+    ``sum_b V_b (P_b - P_a) grad_a W_ab`` at ``P_a < 0`` (TIC), whose ghosts add ``-V_0 P_a
+    mu_a / d_a n_a``; ``gamma``, ``mu`` [M] are the half plane's gradient and moment sums
+    (:func:`jsph.kernels.half_lattice_sums`). Moving and wall pairs have volume
+    ``1 / max(sigma_b, sigma0)`` (a deficit is truncation, an excess compression). On the
+    lattice both forms are ``M grad P / rho`` for a linear field, and the symmetric form
+    keeps the pair and wall contact repulsion of a row that is closer than the lattice.
+    Side-wall pairs whose image is in the air (``air_pair`` [M, K]) are left out: the ghosts
+    stand for them."""
+    p_a = pressure[:, None]
+    sigma_w = density[:, None] / mass[:, None] if wall_sigma is None else wall_sigma
+    sigma_b = pairs.gather(density) / pairs.gather(mass)
+    v_b = 1.0 / jnp.maximum(sigma_b, sigma0)
+    v_w = 1.0 / jnp.maximum(sigma_w, sigma0)
+    p_w = p_a + wall_jump
+    p_b = pairs.gather(pressure)
+    wall = pairs.wall if air_pair is None else pairs.wall & ~air_pair
+    sym = (jnp.where(pairs.moving, v_b * (p_a + p_b), 0.0)
+           + jnp.where(wall, v_w * (p_a + p_w), 0.0))
+    diff = (jnp.where(pairs.moving, v_b * (p_b - p_a), 0.0)
+            + jnp.where(wall, v_w * wall_jump, 0.0))
+    ghost_moment = -(pressure / surface.distance) * moment / sigma0
+    ghost_sym = 2.0 * pressure * gradient / sigma0 + ghost_moment
+    grad_sym = jnp.sum(sym[..., None] * pairs.grad_w, axis=1) + ghost_sym[:, None] * surface.normal
+    grad_diff = (jnp.sum(diff[..., None] * pairs.grad_w, axis=1)
+                 + ghost_moment[:, None] * surface.normal)
+    grad = jnp.where((pressure >= 0.0)[:, None], grad_sym, grad_diff)
+    return grad / (mass * sigma0)[:, None]
+
+
+def symmetric_gradient(pairs: Pairs, surface, *, sigma0, ghost_sums, moment, air_pair,
+                       **terms):
+    """Scheme ``"seed"``: the symmetric form on every particle (seed eq. 16), doubled on
+    the free surface by the mirrored virtual particle (:func:`surface_doubling`)."""
+    sigma = terms["density"] / terms["mass"]
+    doubling = surface_doubling(surface.indicator, sigma, sigma0)
+    return symmetric_form(pairs, **terms) * doubling[:, None]
 
 
 def split_gradient(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
-                   wall_sigma=None):
-    """Scheme ``"jsph"``: the symmetric form where it is the accurate one -- on the rows the
-    free surface cuts (``surface.cut_support``), at phase interfaces and next to walls --
-    and only at ``P_a >= 0`` (TIC); the difference form everywhere else (module docstring).
+                   wall_sigma=None, sigma0, ghost_sums, moment, air_pair=None):
+    """Scheme ``"jsph"``: on the free-surface particles the physical-surface form
+    (:func:`physical_surface_form`, weighted by the indicator ``s_a``); elsewhere the
+    symmetric form where it is the accurate one -- on the rows the free surface cuts
+    (``surface.cut_support``), at phase interfaces and next to walls -- and only at
+    ``P_a >= 0`` (TIC); the difference form everywhere else (module docstring).
     [M, 2] m/s^2; ``surface`` a :class:`~jsph.physics.surface.FreeSurface`."""
     terms = dict(pressure=pressure, density=density, mass=mass, wall_jump=wall_jump,
                  wall_sigma=wall_sigma)
@@ -126,7 +173,11 @@ def split_gradient(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
     grad_diff = difference_form(pairs, **terms)
     interface = jnp.any(pairs.moving & (pairs.gather(mass) != mass[:, None]), axis=1)
     rows = surface.cut_support | interface | jnp.any(pairs.wall, axis=1)
-    return jnp.where((rows & (pressure >= 0.0))[:, None], grad_sym, grad_diff)
+    grad = jnp.where((rows & (pressure >= 0.0))[:, None], grad_sym, grad_diff)
+    _, gamma, mu = ghost_sums
+    grad_surface = physical_surface_form(pairs, surface, **terms, sigma0=sigma0,
+                                         gradient=gamma, moment=mu, air_pair=air_pair)
+    return (grad + surface.ghost[:, None] * (grad_surface - grad)) / moment
 
 
 def surface_doubling(surface, sigma, sigma0):

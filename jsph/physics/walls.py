@@ -261,7 +261,8 @@ class WallTerms(NamedTuple):
         (kg/m^3) and number density (1/m^2), or None: a wall neighbour then is a mirror of
         particle a (``sigma_w = sigma_a``, ``rho_w = rho_a``).
       side_pair: [M, K] bool, the side-wall pairs (or None); image_row: [M, K] the row of
-        each pair's wall particle in the image lists (``image``).
+        each pair's wall particle in the image lists (``image``); air_pair: [M, K] bool, the
+        side-wall pairs whose image has no fluid (above the free surface), or None.
       overflow: [] bool, an image list overflowed (reported as a neighbour-list overflow).
     """
     jump: jax.Array
@@ -272,6 +273,7 @@ class WallTerms(NamedTuple):
     side_pair: jax.Array | None
     image_row: jax.Array | None
     overflow: jax.Array
+    air_pair: jax.Array | None = None
 
 
 @dataclass(frozen=True)
@@ -363,7 +365,8 @@ class MirrorWalls:
         return WallTerms(jump=jump, image=coupling, wall_volume=1.0 / wall_sigma,
                          wall_density=wall_density, wall_sigma=wall_sigma, side_pair=side_pair,
                          image_row=image_row,
-                         overflow=image_nbrs.overflow | support_overflow | side_overflow)
+                         overflow=image_nbrs.overflow | support_overflow | side_overflow,
+                         air_pair=side_pair & ~found[image_row])
 
     def gradient_jump(self, terms: WallTerms, pressure):
         """``P_w - P_a`` [M, K] Pa with the side walls' image pressure of the solved P."""
