@@ -4,7 +4,7 @@ dissipation or drag of the scheme taken out, one at a time.
 Usage:  python benchmarks/front_speed.py [--dx 0.008 0.004] [--t-end 0.25] [--render]
 
 The resolution ladder (benchmarks/resolution_ladder.py) finds the front speed dZ/dT over Z in
-[1.5, 3.5] below Table 2's by 10 / 7 / 6 % at dx = 0.016 / 0.008 / 0.004 m, converging slowly.
+[1.5, 3.5] below Table 2's at every dx (docs/validation.md, the ladder block).
 A 2D inviscid model usually runs ahead of these experiments, so a slow front points to
 dissipation or drag at the toe. Each variant (:data:`VARIANTS`) runs the ladder's geometry
 (``resolution_ladder.GEOMETRY``) to ``--t-end`` (0.25 s: the front reaches the far wall at

@@ -23,7 +23,7 @@ targets of the stability issue (:data:`TARGETS`):
 
 It also runs the first ``ATTRIBUTION_T_END`` s with and without shifting (where the energy rise
 at the impact comes from) and counts the close pairs at the worst and the last frame (how many
-are two free-surface particles at P = 0, side by side). Writes ``docs/long_run.json``,
+are two particles at P = 0, side by side, and at what heights). Writes ``docs/long_run.json``,
 ``docs/long_run.png`` and the blocks ``long-run`` and ``long-run-diagnosis`` of
 docs/stability.md (``--render`` rewrites the figure and the blocks from the JSON).
 """
@@ -61,7 +61,7 @@ def closest_pairs(positions: np.ndarray, dx: float) -> tuple[np.ndarray, np.ndar
 
 def close_pairs(position: np.ndarray, pressure: np.ndarray, dx: float, below=0.3) -> dict:
     """The pairs of moving particles closer than ``below`` dx in one frame: how many, how many
-    of them are two particles at P = 0 (the free surface's Dirichlet rows in hard mode), and
+    of them are two particles at P = 0 (Dirichlet rows: free-floating clusters), and
     how many lie along the horizontal (|cos| of the pair's direction > 0.9)."""
     d = np.linalg.norm(position[:, None] - position[None], axis=-1)
     a, b = np.nonzero(np.triu(d < below * dx, 1))
@@ -233,14 +233,15 @@ def diagnosis(r: dict) -> str:
         f"{w['n']} pairs are closer than 0.3 dx, {w['both_at_zero_pressure']} of them two "
         f"particles at P = 0 and {w['horizontal']} along the horizontal; at t = "
         f"{r['t_reached']:.2f} s {e['n']} pairs, {e['both_at_zero_pressure']} at P = 0, "
-        f"{e['horizontal']} horizontal. They are free-surface particles side by side: the "
-        "Dirichlet P = 0 gives two of them no mutual repulsion, the shifting that would part "
-        "them scales with the speed (which the sloshing's decay takes away) and the kernel "
-        "gradient that drives it vanishes as a pair closes.",
-        "* Not fixed here: the surface's Dirichlet value taken at the physical surface half a "
-        "spacing above the surface particles (the validation issue; it would give surface "
-        "pairs a repulsion) and a shifting that does no work against gravity are the changes "
-        "these point to; both change every validated number and are left for that issue."]) + "\n"
+        f"{e['horizontal']} horizontal, at heights {min(w['heights_m'] or [0]):.3f}-"
+        f"{max(w['heights_m'] or [0]):.3f} m: surface particles side by side. Since the "
+        "free-surface condition sits at the physical surface (docs/method.md) the surface "
+        "particles carry a pressure, so few such pairs are at P = 0, yet pairs still close "
+        "once the sloshing has decayed: the shifting that would part them scales with the "
+        "speed and the kernel gradient that drives it vanishes as a pair closes.",
+        "* Not fixed here: a shifting that does no work against gravity is the change the "
+        "energy rise points to; what closes the surface pairs late in the run is not "
+        "attributed."]) + "\n"
 
 
 def figure(r: dict, path: Path):
