@@ -126,8 +126,8 @@ def test_hydrostatic_tank_speed(tank_at_rest):
 @pytest.mark.xfail(strict=True, reason=(
     "T2 wall distance: the lattice starts with the first fluid row exactly 0.5 dx from each "
     "wall plane, so any motion towards a wall breaks 'no particle closer than 0.5 dx'; the "
-    "closest came to 0.49 dx (0.01 dx of motion; largest displacement 0.04 dx, within the "
-    "0.1 dx target). docs/validation.md."))
+    "closest came to 0.498 dx (largest displacement 0.016 dx, within the 0.1 dx target). "
+    "docs/validation.md."))
 def test_hydrostatic_tank_wall_distance(tank_at_rest):
     """T2: no fluid particle closer than 0.5 dx to a wall plane."""
     scene, _, traj, _ = tank_at_rest
