@@ -113,8 +113,8 @@ def difference_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_si
 
 def physical_surface_form(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
                           wall_sigma=None, sigma0, gradient, moment, air_pair=None):
-    """The gradient on the rows that see the physical surface, with its ghost points
-    (:func:`jsph.physics.surface.physical_surface_diagonal`), [M, 2] m/s^2.
+    """The gradient on the rows that see the physical surface, with its ghost-fluid points
+    (Gibou et al. 2002; :func:`jsph.physics.surface.physical_surface_diagonal`), [M, 2] m/s^2.
 
     Over the pairs that are there and the ghosts j of the half plane beyond the surface
     (pressure ``P_j = P_a (1 - zeta_j / d_a)``, volume ``V_0 = 1/sigma0``), divided by the
@@ -153,7 +153,8 @@ def physical_surface_form(pairs: Pairs, surface, *, pressure, density, mass, wal
 def symmetric_gradient(pairs: Pairs, surface, *, sigma0, ghost_sums, moment, air_pair,
                        **terms):
     """Scheme ``"seed"``: the symmetric form on every particle (seed eq. 16), doubled on
-    the free surface by the mirrored virtual particle (:func:`surface_doubling`)."""
+    the free surface by the mirrored virtual particle (:func:`surface_doubling`). The ghost
+    and lattice-moment arguments of the scheme's signature are not used."""
     sigma = terms["density"] / terms["mass"]
     doubling = surface_doubling(surface.indicator, sigma, sigma0)
     return symmetric_form(pairs, **terms) * doubling[:, None]
@@ -161,8 +162,8 @@ def symmetric_gradient(pairs: Pairs, surface, *, sigma0, ghost_sums, moment, air
 
 def split_gradient(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
                    wall_sigma=None, sigma0, ghost_sums, moment, air_pair=None):
-    """Scheme ``"jsph"``: on the free-surface particles the physical-surface form
-    (:func:`physical_surface_form`, weighted by the indicator ``s_a``); elsewhere the
+    """Scheme ``"jsph"``: on the rows that see the free surface the physical-surface form
+    (:func:`physical_surface_form`, weighted by ``surface.ghost``); elsewhere the
     symmetric form where it is the accurate one -- on the rows the free surface cuts
     (``surface.cut_support``), at phase interfaces and next to walls -- and only at
     ``P_a >= 0`` (TIC); the difference form everywhere else (module docstring).

@@ -76,13 +76,15 @@ INTERIOR_DIVERGENCE = 1.5
 INTERIOR_GRADIENT = 0.3
 
 
-def kernel_gradient_sum(pairs: Pairs, sigma):
-    """``g_a = sum_b V_b grad_a W_ab`` [M, 2] 1/m (walls: mirror volume 1/sigma_a).
+def kernel_gradient_sum(pairs: Pairs, sigma, wall=None):
+    """``g_a = sum_b V_b grad_a W_ab`` [M, 2] 1/m (walls: mirror volume 1/sigma_a; ``wall``
+    [M, K] the wall pairs to count, default all).
 
     Zero for a full, symmetric support; about ``0.5/h``-``0.9/h`` on a free surface (it points
     into the fluid)."""
+    wall = pairs.wall if wall is None else wall
     volume = jnp.where(pairs.moving, 1.0 / pairs.gather(sigma), 0.0) + jnp.where(
-        pairs.wall, 1.0 / sigma[:, None], 0.0)
+        wall, 1.0 / sigma[:, None], 0.0)
     return jnp.sum(volume[..., None] * pairs.grad_w, axis=1)
 
 
@@ -155,8 +157,8 @@ def physical_surface(pairs: Pairs, sigma, marks: FreeSurface, dx, air_pair=None)
     The surface lies ``d = PHYSICAL_SURFACE_OFFSET dx`` outside each free-surface particle
     b, along its outward normal ``n_b = -g_b / |g_b|`` (``g`` as :func:`kernel_gradient_sum`,
     with the side-wall pairs whose image is in the air, ``air_pair`` [M, K], left out: a
-    wall that stands above the water would tilt the normal of the particle in its corner). A surface particle sees it
-    at ``d`` along its own normal; a row within the support of surface particles (the
+    wall that stands above the water would tilt the normal of the particle in its corner).
+    A surface particle sees it at ``d`` along its own normal; a row within the support of surface particles (the
     second row of a flat surface, whose support the surface also cuts) sees it through the
     nearest surface particle b that it lies inside of, at ``d + n_b . (x_b - x_a)`` along
     ``n_b`` (1.5 dx on the lattice). ``ghost`` weighs the row's ghost points:
@@ -165,10 +167,7 @@ def physical_surface(pairs: Pairs, sigma, marks: FreeSurface, dx, air_pair=None)
     distance along its normal is differentiated).
     """
     offset = PHYSICAL_SURFACE_OFFSET * dx
-    wall = pairs.wall if air_pair is None else pairs.wall & ~air_pair
-    volume = jnp.where(pairs.moving, 1.0 / pairs.gather(sigma), 0.0) + jnp.where(
-        wall, 1.0 / sigma[:, None], 0.0)
-    g = jnp.sum(volume[..., None] * pairs.grad_w, axis=1)
+    g = kernel_gradient_sum(pairs, sigma, None if air_pair is None else pairs.wall & ~air_pair)
     g_norm = kernels.safe_norm(g)
     own = -g * jnp.where(g_norm > 0.0, 1.0 / jnp.where(g_norm > 0.0, g_norm, 1.0), 0.0)[:, None]
     indicator_value = marks.indicator
