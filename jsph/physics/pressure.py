@@ -49,32 +49,58 @@ def _pair_terms(pairs: Pairs, pressure, density, mass, wall_jump, wall_sigma):
     return p_a, rho_a, sigma_a, sigma_w, p_a + wall_jump
 
 
-def _symmetric_sum(pairs: Pairs, moving_term, *, pressure, density, mass, wall_jump,
-                   wall_sigma):
-    """``(1/m_a) sum_b T_ab grad_a W_ab`` [M, 2] with ``T_ab = moving_term(p_a, sigma_a,
-    sigma_b)`` [M, K] on moving pairs and the mirror/image term ``P_a/sigma_a^2 + P_w/sigma_w^2``
-    on wall pairs (the form shared by :func:`symmetric_form` and :func:`interface_form`)."""
+def _reduce(pairs: Pairs, coefficient):
+    """``sum_b C_ab grad_a W_ab`` [M, 2] of pair coefficients ``C`` [M, K]. Every form below
+    is such a sum (plus, at the physical surface, a term along the normal), so the split
+    gradient blends the forms' coefficients row by row and reduces once."""
+    return jnp.sum(coefficient[..., None] * pairs.grad_w, axis=1)
+
+
+def _symmetric_coefficients(pairs: Pairs, moving_term, *, pressure, density, mass, wall_jump,
+                            wall_sigma):
+    """``C_ab = T_ab / m_a`` with ``T_ab = moving_term(p_a, sigma_a, sigma_b)`` [M, K] on moving
+    pairs and the mirror/image term ``P_a/sigma_a^2 + P_w/sigma_w^2`` on wall pairs (the form
+    shared by :func:`symmetric_form` and :func:`interface_form`)."""
     p_a, _, sigma_a, sigma_w, p_w = _pair_terms(pairs, pressure, density, mass, wall_jump,
                                                 wall_sigma)
     sigma_b = pairs.gather(density) / pairs.gather(mass)
-    sym = (jnp.where(pairs.moving, moving_term(p_a, sigma_a, sigma_b), 0.0)
-           + jnp.where(pairs.wall, p_a / sigma_a**2 + p_w / sigma_w**2, 0.0)) / mass[:, None]
-    return jnp.sum(sym[..., None] * pairs.grad_w, axis=1)
+    return (jnp.where(pairs.moving, moving_term(p_a, sigma_a, sigma_b), 0.0)
+            + jnp.where(pairs.wall, p_a / sigma_a**2 + p_w / sigma_w**2, 0.0)) / mass[:, None]
 
 
-def symmetric_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
+def symmetric_coefficients(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
+    """Pair coefficients [M, K] of :func:`symmetric_form`."""
+    p_b = pairs.gather(pressure)
+    return _symmetric_coefficients(pairs, lambda p_a, s_a, s_b: p_a / s_a**2 + p_b / s_b**2,
+                                   pressure=pressure, density=density, mass=mass,
+                                   wall_jump=wall_jump, wall_sigma=wall_sigma)
+
+
+def symmetric_form(pairs: Pairs, **terms):
     """Number-density symmetric form ``(1/m_a) sum_b (P_a/sigma_a^2 + P_b/sigma_b^2) grad_a W_ab``
     [M, 2] m/s^2 (Hu & Adams 2006; Shao & Lo's for equal masses, seed eq. 16).
 
     Args: pressure [M] Pa; density [M] rho*; mass [M]; wall_jump [M, K] ``P_w - P_a``;
     wall_sigma [M, K] the walls' own number density (default: a mirror of a)."""
-    p_b = pairs.gather(pressure)
-    return _symmetric_sum(pairs, lambda p_a, s_a, s_b: p_a / s_a**2 + p_b / s_b**2,
-                          pressure=pressure, density=density, mass=mass, wall_jump=wall_jump,
-                          wall_sigma=wall_sigma)
+    return _reduce(pairs, symmetric_coefficients(pairs, **terms))
 
 
-def interface_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
+def interface_coefficients(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
+    """Pair coefficients [M, K] of :func:`interface_form`."""
+    p_b, rho_b = pairs.gather(pressure), pairs.gather(density)
+    rho_a = density[:, None]
+    unlike = pairs.gather(mass) != mass[:, None]
+
+    def term(p_a, s_a, s_b):
+        p_tilde = (rho_b * p_a + rho_a * p_b) / (rho_a + rho_b)
+        return jnp.where(unlike, (1.0 / s_a**2 + 1.0 / s_b**2) * p_tilde,
+                         p_a / s_a**2 + p_b / s_b**2)
+
+    return _symmetric_coefficients(pairs, term, pressure=pressure, density=density, mass=mass,
+                                   wall_jump=wall_jump, wall_sigma=wall_sigma)
+
+
+def interface_form(pairs: Pairs, **terms):
     """:func:`symmetric_form` with, for the pairs of unlike phases (``m_b != m_a``), Hu & Adams'
     (2007, J. Comput. Phys. 227:264) inter-particle pressure
     ``(1/m_a) sum_b (V_a^2 + V_b^2) Pt_ab grad_a W_ab``, ``Pt_ab = (rho_b P_a + rho_a P_b) /
@@ -88,31 +114,47 @@ def interface_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sig
     it removes (at c = 20 the dam break and the stratified tank blew up within tens of steps,
     docs/stability.md). With ``Pt_ab`` the pair sees ``2 (P_b - P_a) / (rho_a + rho_b)``, the
     PPE's own coefficient. Like pairs and walls are as :func:`symmetric_form`."""
-    p_b, rho_b = pairs.gather(pressure), pairs.gather(density)
-    rho_a = density[:, None]
-    unlike = pairs.gather(mass) != mass[:, None]
-
-    def term(p_a, s_a, s_b):
-        p_tilde = (rho_b * p_a + rho_a * p_b) / (rho_a + rho_b)
-        return jnp.where(unlike, (1.0 / s_a**2 + 1.0 / s_b**2) * p_tilde,
-                         p_a / s_a**2 + p_b / s_b**2)
-
-    return _symmetric_sum(pairs, term, pressure=pressure, density=density, mass=mass,
-                          wall_jump=wall_jump, wall_sigma=wall_sigma)
+    return _reduce(pairs, interface_coefficients(pairs, **terms))
 
 
-def difference_form(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
-    """Difference form ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab`` [M, 2] m/s^2 (Cummins &
-    Rudman 1999); arguments as :func:`symmetric_form`."""
+def difference_coefficients(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
+    """Pair coefficients [M, K] of :func:`difference_form`."""
     p_a, rho_a, _, sigma_w, _ = _pair_terms(pairs, pressure, density, mass, wall_jump, wall_sigma)
     m_b, rho_b = pairs.gather(mass), pairs.gather(density)
-    diff = (jnp.where(pairs.moving, m_b / rho_b * (pairs.gather(pressure) - p_a), 0.0)
+    return (jnp.where(pairs.moving, m_b / rho_b * (pairs.gather(pressure) - p_a), 0.0)
             + jnp.where(pairs.wall, wall_jump / sigma_w, 0.0)) / rho_a
-    return jnp.sum(diff[..., None] * pairs.grad_w, axis=1)
 
 
-def physical_surface_form(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
-                          wall_sigma=None, sigma0, gradient, moment, air_pair=None):
+def difference_form(pairs: Pairs, **terms):
+    """Difference form ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab`` [M, 2] m/s^2 (Cummins &
+    Rudman 1999); arguments as :func:`symmetric_form`."""
+    return _reduce(pairs, difference_coefficients(pairs, **terms))
+
+
+def physical_surface_coefficients(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
+                                  wall_sigma=None, sigma0, gradient, moment, air_pair=None):
+    """:func:`physical_surface_form` as pair coefficients ``C`` [M, K] and the ghosts' term
+    ``G`` [M] along ``surface.normal``: the form is ``sum_b C_ab grad_a W_ab + G_a n_a``."""
+    p_a = pressure[:, None]
+    sigma_w = density[:, None] / mass[:, None] if wall_sigma is None else wall_sigma
+    sigma_b = pairs.gather(density) / pairs.gather(mass)
+    v_b = 1.0 / jnp.maximum(sigma_b, sigma0)
+    v_w = 1.0 / jnp.maximum(sigma_w, sigma0)
+    p_w = p_a + wall_jump
+    p_b = pairs.gather(pressure)
+    wall = pairs.wall if air_pair is None else pairs.wall & ~air_pair
+    positive = pressure >= 0.0
+    coefficient = jnp.where(
+        positive[:, None],
+        jnp.where(pairs.moving, v_b * (p_a + p_b), 0.0) + jnp.where(wall, v_w * (p_a + p_w), 0.0),
+        jnp.where(pairs.moving, v_b * (p_b - p_a), 0.0) + jnp.where(wall, v_w * wall_jump, 0.0))
+    ghost_moment = -(pressure / surface.distance) * moment / sigma0
+    along = jnp.where(positive, 2.0 * pressure * gradient / sigma0 + ghost_moment, ghost_moment)
+    rest_density = mass * sigma0
+    return coefficient / rest_density[:, None], along / rest_density
+
+
+def physical_surface_form(pairs: Pairs, surface, **terms):
     """The gradient on the rows that see the physical surface, with its ghost-fluid points
     (Gibou et al. 2002; :func:`jsph.physics.surface.physical_surface_diagonal`), [M, 2] m/s^2.
 
@@ -128,26 +170,10 @@ def physical_surface_form(pairs: Pairs, surface, *, pressure, density, mass, wal
     lattice both forms are ``M grad P / rho`` for a linear field, and the symmetric form
     keeps the pair and wall contact repulsion of a row that is closer than the lattice.
     Side-wall pairs whose image is in the air (``air_pair`` [M, K]) are left out: the ghosts
-    stand for them."""
-    p_a = pressure[:, None]
-    sigma_w = density[:, None] / mass[:, None] if wall_sigma is None else wall_sigma
-    sigma_b = pairs.gather(density) / pairs.gather(mass)
-    v_b = 1.0 / jnp.maximum(sigma_b, sigma0)
-    v_w = 1.0 / jnp.maximum(sigma_w, sigma0)
-    p_w = p_a + wall_jump
-    p_b = pairs.gather(pressure)
-    wall = pairs.wall if air_pair is None else pairs.wall & ~air_pair
-    sym = (jnp.where(pairs.moving, v_b * (p_a + p_b), 0.0)
-           + jnp.where(wall, v_w * (p_a + p_w), 0.0))
-    diff = (jnp.where(pairs.moving, v_b * (p_b - p_a), 0.0)
-            + jnp.where(wall, v_w * wall_jump, 0.0))
-    ghost_moment = -(pressure / surface.distance) * moment / sigma0
-    ghost_sym = 2.0 * pressure * gradient / sigma0 + ghost_moment
-    grad_sym = jnp.sum(sym[..., None] * pairs.grad_w, axis=1) + ghost_sym[:, None] * surface.normal
-    grad_diff = (jnp.sum(diff[..., None] * pairs.grad_w, axis=1)
-                 + ghost_moment[:, None] * surface.normal)
-    grad = jnp.where((pressure >= 0.0)[:, None], grad_sym, grad_diff)
-    return grad / (mass * sigma0)[:, None]
+    stand for them. Keywords: those of :func:`symmetric_form` and ``sigma0``, ``gradient``
+    (gamma), ``moment`` (mu), ``air_pair``."""
+    coefficient, along = physical_surface_coefficients(pairs, surface, **terms)
+    return _reduce(pairs, coefficient) + along[:, None] * surface.normal
 
 
 def symmetric_gradient(pairs: Pairs, surface, *, sigma0, ghost_sums, moment, air_pair,
@@ -167,18 +193,21 @@ def split_gradient(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
     symmetric form where it is the accurate one -- on the rows the free surface cuts
     (``surface.cut_support``), at phase interfaces and next to walls -- and only at
     ``P_a >= 0`` (TIC); the difference form everywhere else (module docstring).
-    [M, 2] m/s^2; ``surface`` a :class:`~jsph.physics.surface.FreeSurface`."""
+    [M, 2] m/s^2; ``surface`` a :class:`~jsph.physics.surface.FreeSurface`. The forms are
+    blended as pair coefficients and reduced once (:func:`_reduce`)."""
     terms = dict(pressure=pressure, density=density, mass=mass, wall_jump=wall_jump,
                  wall_sigma=wall_sigma)
-    grad_sym = interface_form(pairs, **terms)
-    grad_diff = difference_form(pairs, **terms)
     interface = jnp.any(pairs.moving & (pairs.gather(mass) != mass[:, None]), axis=1)
     rows = surface.cut_support | interface | jnp.any(pairs.wall, axis=1)
-    grad = jnp.where((rows & (pressure >= 0.0))[:, None], grad_sym, grad_diff)
+    row_form = jnp.where((rows & (pressure >= 0.0))[:, None], interface_coefficients(pairs, **terms),
+                         difference_coefficients(pairs, **terms))
     _, gamma, mu = ghost_sums
-    grad_surface = physical_surface_form(pairs, surface, **terms, sigma0=sigma0,
-                                         gradient=gamma, moment=mu, air_pair=air_pair)
-    return (grad + surface.ghost[:, None] * (grad_surface - grad)) / moment
+    surface_form, along = physical_surface_coefficients(pairs, surface, **terms, sigma0=sigma0,
+                                                        gradient=gamma, moment=mu,
+                                                        air_pair=air_pair)
+    ghost = surface.ghost
+    coefficient = row_form + ghost[:, None] * (surface_form - row_form)
+    return (_reduce(pairs, coefficient) + (ghost * along)[:, None] * surface.normal) / moment
 
 
 def surface_doubling(surface, sigma, sigma0):
