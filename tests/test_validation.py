@@ -171,6 +171,31 @@ def test_aligning_at_the_experiments_origin_removes_a_lag_but_not_a_slower_front
         0.95 * on_time, rel=0.01)
 
 
+def test_front_speed_benchmark_measures_the_energy_lost_and_restores_the_walls():
+    """benchmarks/front_speed.py: the energy lost by T = 2.5 as a share of the potential
+    energy released by then (0 when kinetic energy gains what potential energy loses, 1/2 when
+    half of it is gained), and a patched wall model that is the replacement inside the block
+    and the solver's own after it."""
+    import jax.numpy as jnp
+    from jsph.physics import walls
+    front_speed = load_benchmark("front_speed")
+    a, g = 0.144, 9.81
+    t = np.linspace(0.0, 0.3, 301)
+    released = 5.0 * t**2
+    series = dict(time=t, potential_energy=10.0 - released, kinetic_energy=released)
+    assert front_speed.dissipated(series, a, gravity=g) == pytest.approx(0.0, abs=1e-12)
+    series["kinetic_energy"] = 0.5 * released
+    assert front_speed.dissipated(series, a, gravity=g) == pytest.approx(0.5, rel=1e-9)
+    jump, guard = walls.bed_lid_jump, walls.guard
+    velocity = jnp.array([[0.0, -1.0]])
+    with front_speed.patched("guard"):
+        assert walls.guard(jnp.array([[0.1, 0.0001]]), velocity, (0.0, 1.0, 0.0, 1.0), 0.01) \
+            is velocity
+    with front_speed.patched("jump"):
+        assert walls.bed_lid_jump is not jump
+    assert (walls.bed_lid_jump, walls.guard) == (jump, guard)
+
+
 def test_dam_break_report_scores_the_front_only_at_the_resolution_its_targets_are_for():
     """Coarser than FRONT_TARGET_DX the front rows are reported (passed None), the column
     height is scored at every dx; no row carries a fitted time shift."""
