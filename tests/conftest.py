@@ -1,14 +1,31 @@
-"""Shared fixtures: the float dtype under test, 64-bit JAX, a configured run, the CLI."""
+"""Shared fixtures: the float dtype under test, 64-bit JAX, a configured run, the CLI.
+
+Compiled programs are cached on disk for the session (JAX's persistent compilation cache in
+a temporary folder, removed at exit; also set in the environment, so the notebook kernels
+and CLI subprocesses of the tests share it): most tests build a scene of the same sizes, and
+each new scene's step is otherwise compiled again (tens of seconds on 2 cores)."""
+import atexit
 import contextlib
 import io
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-import pytest
+_CACHE = os.environ.get("JAX_COMPILATION_CACHE_DIR") or tempfile.mkdtemp(prefix="jsph-tests-jax-")
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
-from jsph import cli, config, rollout, scenes
+import jax  # noqa: E402  (after the cache settings, which JAX reads from the environment)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+jax.config.update("jax_compilation_cache_dir", _CACHE)  # in case a plugin imported JAX first
+
+from jsph import cli, config, rollout, scenes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DTYPES = ("float32", "float64")
