@@ -130,7 +130,8 @@ def stages(t_profile: float, repeats: int) -> dict:
             if upto == "surface":
                 return out
             # predicted_state recomputes the same pairs and surface: XLA merges the
-            # identical computations, so this prefix adds the walls only
+            # identical computations, so this prefix adds the walls and the physical surface
+            # (its distances and ghost sums) only
             state = stepmod.predicted_state(pred, p, nb, params, st, scheme, walls)
             out.append(state)
             if upto == "walls":
@@ -157,7 +158,7 @@ def stages(t_profile: float, repeats: int) -> dict:
         ("predict", "time step and predictor (viscosity pass at r^n)"),
         ("pairs", "pair geometry at r*"),
         ("surface", "number density and free surface"),
-        ("walls", "walls at r* (side-wall image search, coupling)"),
+        ("walls", "walls at r* (side-wall image search, coupling), the physical surface"),
         ("solve", "pressure solve (source, PPE setup, CG)"),
         ("correct", "correct (pressure gradient)"),
         ("move", "move and shift (pair geometry at r^{n+1}, shifting)"),
