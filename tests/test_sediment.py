@@ -125,7 +125,7 @@ def test_heavy_stratified_tank_at_c_20_stays_at_rest():
     """The stability map's c = 20 (docs/stability.md). With the plain symmetric form at the
     phase interface the pair's velocity correction was (1 + c)^2 / 4c = 5.5 times what the PPE
     solved for: this tank at rest blew up in 30 steps (time step collapsed at t = 0.010 s, P
-    ~ 1e16 Pa). With Hu & Adams' inter-particle pressure (pressure.interface_form) it stays
+    ~ 1e16 Pa). With Hu & Adams' inter-particle pressure (pressure.interface_coefficients) it stays
     hydrostatic; measured over 0.5 s: pressure L2 0.95 %, displacement 0.16 dx, interface
     spread 0.08 dx."""
     scene, final, traj = _run("stratified.toml", ["physics.c=20.0", "time.frame_interval=0.05"],

@@ -6,14 +6,15 @@
   grad_a W_ab`` for equal masses; with unequal masses that form gives a lattice at rest a
   spurious force ``(P_a/rho_a^2) sum_b m_b grad W`` across a sediment/water interface, this
   one does not (``sum_b grad W = 0`` on a full lattice).
-* :func:`difference_form` (Cummins & Rudman 1999): ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab``.
+* :func:`difference_coefficients` (Cummins & Rudman 1999):
+  ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab``.
 
 Scheme ``"seed"`` uses the symmetric form everywhere (:func:`symmetric_gradient`). Scheme
 ``"jsph"`` (:func:`split_gradient`) uses each form where it is the accurate one:
 
 * on the rows that see the free surface, the physical-surface form
-  (:func:`physical_surface_form`): the symmetric form completed by the ghost points of the
-  surface half a spacing outside the surface particles, over the rest density;
+  (:func:`physical_surface_coefficients`): the symmetric form completed by the ghost points
+  of the surface half a spacing outside the surface particles, over the rest density;
 * the symmetric form on the other rows the free surface cuts;
 * the symmetric form at phase interfaces (the multi-phase-consistent form) and next to
   walls: a mirror or image wall carries the particle's own pressure (plus the hydrostatic
@@ -60,7 +61,7 @@ def _symmetric_coefficients(pairs: Pairs, moving_term, *, pressure, density, mas
                             wall_sigma):
     """``C_ab = T_ab / m_a`` with ``T_ab = moving_term(p_a, sigma_a, sigma_b)`` [M, K] on moving
     pairs and the mirror/image term ``P_a/sigma_a^2 + P_w/sigma_w^2`` on wall pairs (the form
-    shared by :func:`symmetric_form` and :func:`interface_form`)."""
+    shared by :func:`symmetric_form` and :func:`interface_coefficients`)."""
     p_a, _, sigma_a, sigma_w, p_w = _pair_terms(pairs, pressure, density, mass, wall_jump,
                                                 wall_sigma)
     sigma_b = pairs.gather(density) / pairs.gather(mass)
@@ -86,7 +87,20 @@ def symmetric_form(pairs: Pairs, **terms):
 
 
 def interface_coefficients(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
-    """Pair coefficients [M, K] of :func:`interface_form`."""
+    """:func:`symmetric_form` with, for the pairs of unlike phases (``m_b != m_a``), Hu & Adams'
+    (2007, J. Comput. Phys. 227:264) inter-particle pressure
+    ``(1/m_a) sum_b (V_a^2 + V_b^2) Pt_ab grad_a W_ab``, ``Pt_ab = (rho_b P_a + rho_a P_b) /
+    (rho_a + rho_b)``, ``V = 1/sigma``. Returns the pair coefficients [M, K] (the form is their
+    :func:`_reduce`); arguments as :func:`symmetric_form`.
+
+    Why: the PPE couples a pair of unlike phases through the harmonic mean ``2/(rho_a + rho_b)``
+    of ``1/rho`` (:func:`jsph.physics.ppe.pair_weights`). The plain symmetric form corrects
+    the pair's relative velocity with ``1/rho_a + 1/rho_b`` instead, i.e. by
+    ``(1 + c)^2 / (4 c)`` times what the PPE solved for: 1.26 at c = 2.65, 3.0 at c = 10,
+    5.5 at c = 20, and above 2 the correction overshoots each step by more than the error
+    it removes (at c = 20 the dam break and the stratified tank blew up within tens of steps,
+    docs/stability.md). With ``Pt_ab`` the pair sees ``2 (P_b - P_a) / (rho_a + rho_b)``, the
+    PPE's own coefficient. Like pairs and walls are as :func:`symmetric_form`."""
     p_b, rho_b = pairs.gather(pressure), pairs.gather(density)
     rho_a = density[:, None]
     unlike = pairs.gather(mass) != mass[:, None]
@@ -100,41 +114,36 @@ def interface_coefficients(pairs: Pairs, *, pressure, density, mass, wall_jump, 
                                    wall_jump=wall_jump, wall_sigma=wall_sigma)
 
 
-def interface_form(pairs: Pairs, **terms):
-    """:func:`symmetric_form` with, for the pairs of unlike phases (``m_b != m_a``), Hu & Adams'
-    (2007, J. Comput. Phys. 227:264) inter-particle pressure
-    ``(1/m_a) sum_b (V_a^2 + V_b^2) Pt_ab grad_a W_ab``, ``Pt_ab = (rho_b P_a + rho_a P_b) /
-    (rho_a + rho_b)``, ``V = 1/sigma``. [M, 2] m/s^2; arguments as :func:`symmetric_form`.
-
-    Why: the PPE couples a pair of unlike phases through the harmonic mean ``2/(rho_a + rho_b)``
-    of ``1/rho`` (:func:`jsph.physics.ppe.pair_weights`). The plain symmetric form corrects
-    the pair's relative velocity with ``1/rho_a + 1/rho_b`` instead, i.e. by
-    ``(1 + c)^2 / (4 c)`` times what the PPE solved for: 1.26 at c = 2.65, 3.0 at c = 10,
-    5.5 at c = 20, and above 2 the correction overshoots each step by more than the error
-    it removes (at c = 20 the dam break and the stratified tank blew up within tens of steps,
-    docs/stability.md). With ``Pt_ab`` the pair sees ``2 (P_b - P_a) / (rho_a + rho_b)``, the
-    PPE's own coefficient. Like pairs and walls are as :func:`symmetric_form`."""
-    return _reduce(pairs, interface_coefficients(pairs, **terms))
-
-
 def difference_coefficients(pairs: Pairs, *, pressure, density, mass, wall_jump, wall_sigma=None):
-    """Pair coefficients [M, K] of :func:`difference_form`."""
+    """Difference form ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab`` (Cummins & Rudman 1999)
+    as pair coefficients [M, K]; arguments as :func:`symmetric_form`."""
     p_a, rho_a, _, sigma_w, _ = _pair_terms(pairs, pressure, density, mass, wall_jump, wall_sigma)
     m_b, rho_b = pairs.gather(mass), pairs.gather(density)
     return (jnp.where(pairs.moving, m_b / rho_b * (pairs.gather(pressure) - p_a), 0.0)
             + jnp.where(pairs.wall, wall_jump / sigma_w, 0.0)) / rho_a
 
 
-def difference_form(pairs: Pairs, **terms):
-    """Difference form ``(1/rho_a) sum_b V_b (P_b - P_a) grad_a W_ab`` [M, 2] m/s^2 (Cummins &
-    Rudman 1999); arguments as :func:`symmetric_form`."""
-    return _reduce(pairs, difference_coefficients(pairs, **terms))
-
-
 def physical_surface_coefficients(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
                                   wall_sigma=None, sigma0, gradient, moment, air_pair=None):
-    """:func:`physical_surface_form` as pair coefficients ``C`` [M, K] and the ghosts' term
-    ``G`` [M] along ``surface.normal``: the form is ``sum_b C_ab grad_a W_ab + G_a n_a``."""
+    """The gradient on the rows that see the physical surface, with its ghost-fluid points
+    (Gibou et al. 2002; :func:`jsph.physics.surface.physical_surface_diagonal`),
+    as pair coefficients ``C`` [M, K] and the ghosts' term ``G`` [M] along ``surface.normal``:
+    the gradient is ``sum_b C_ab grad_a W_ab + G_a n_a``.
+
+    Over the pairs that are there and the ghosts j of the half plane beyond the surface
+    (pressure ``P_j = P_a (1 - zeta_j / d_a)``, volume ``V_0 = 1/sigma0``), divided by the
+    rest density ``m_a sigma0`` (at the surface ``rho*`` is low by truncation, not by
+    expansion): the symmetric form ``sum_b V_b (P_a + P_b) grad_a W_ab`` at ``P_a >= 0``,
+    whose ghosts add ``V_0 (2 P_a gamma_a - P_a mu_a / d_a) n_a``, and the difference form
+    ``sum_b V_b (P_b - P_a) grad_a W_ab`` at ``P_a < 0`` (TIC), whose ghosts add ``-V_0 P_a
+    mu_a / d_a n_a``; ``gamma``, ``mu`` [M] are the half plane's gradient and moment sums
+    (:func:`jsph.kernels.half_lattice_sums`). Moving and wall pairs have volume
+    ``1 / max(sigma_b, sigma0)`` (a deficit is truncation, an excess compression). On the
+    lattice both forms are ``M grad P / rho`` for a linear field, and the symmetric form
+    keeps the pair and wall contact repulsion of a row that is closer than the lattice.
+    Side-wall pairs whose image is in the air (``air_pair`` [M, K]) are left out: the ghosts
+    stand for them. Keywords: those of :func:`symmetric_form` and ``sigma0``, ``gradient``
+    (gamma), ``moment`` (mu), ``air_pair``."""
     p_a = pressure[:, None]
     sigma_w = density[:, None] / mass[:, None] if wall_sigma is None else wall_sigma
     sigma_b = pairs.gather(density) / pairs.gather(mass)
@@ -154,28 +163,6 @@ def physical_surface_coefficients(pairs: Pairs, surface, *, pressure, density, m
     return coefficient / rest_density[:, None], along / rest_density
 
 
-def physical_surface_form(pairs: Pairs, surface, **terms):
-    """The gradient on the rows that see the physical surface, with its ghost-fluid points
-    (Gibou et al. 2002; :func:`jsph.physics.surface.physical_surface_diagonal`), [M, 2] m/s^2.
-
-    Over the pairs that are there and the ghosts j of the half plane beyond the surface
-    (pressure ``P_j = P_a (1 - zeta_j / d_a)``, volume ``V_0 = 1/sigma0``), divided by the
-    rest density ``m_a sigma0`` (at the surface ``rho*`` is low by truncation, not by
-    expansion): the symmetric form ``sum_b V_b (P_a + P_b) grad_a W_ab`` at ``P_a >= 0``,
-    whose ghosts add ``V_0 (2 P_a gamma_a - P_a mu_a / d_a) n_a``, and the difference form
-    ``sum_b V_b (P_b - P_a) grad_a W_ab`` at ``P_a < 0`` (TIC), whose ghosts add ``-V_0 P_a
-    mu_a / d_a n_a``; ``gamma``, ``mu`` [M] are the half plane's gradient and moment sums
-    (:func:`jsph.kernels.half_lattice_sums`). Moving and wall pairs have volume
-    ``1 / max(sigma_b, sigma0)`` (a deficit is truncation, an excess compression). On the
-    lattice both forms are ``M grad P / rho`` for a linear field, and the symmetric form
-    keeps the pair and wall contact repulsion of a row that is closer than the lattice.
-    Side-wall pairs whose image is in the air (``air_pair`` [M, K]) are left out: the ghosts
-    stand for them. Keywords: those of :func:`symmetric_form` and ``sigma0``, ``gradient``
-    (gamma), ``moment`` (mu), ``air_pair``."""
-    coefficient, along = physical_surface_coefficients(pairs, surface, **terms)
-    return _reduce(pairs, coefficient) + along[:, None] * surface.normal
-
-
 def symmetric_gradient(pairs: Pairs, surface, *, sigma0, ghost_sums, moment, air_pair,
                        **terms):
     """Scheme ``"seed"``: the symmetric form on every particle (seed eq. 16), doubled on
@@ -189,7 +176,7 @@ def symmetric_gradient(pairs: Pairs, surface, *, sigma0, ghost_sums, moment, air
 def split_gradient(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
                    wall_sigma=None, sigma0, ghost_sums, moment, air_pair=None):
     """Scheme ``"jsph"``: on the rows that see the free surface the physical-surface form
-    (:func:`physical_surface_form`, weighted by ``surface.ghost``); elsewhere the
+    (:func:`physical_surface_coefficients`, weighted by ``surface.ghost``); elsewhere the
     symmetric form where it is the accurate one -- on the rows the free surface cuts
     (``surface.cut_support``), at phase interfaces and next to walls -- and only at
     ``P_a >= 0`` (TIC); the difference form everywhere else (module docstring).
@@ -199,7 +186,8 @@ def split_gradient(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
                  wall_sigma=wall_sigma)
     interface = jnp.any(pairs.moving & (pairs.gather(mass) != mass[:, None]), axis=1)
     rows = surface.cut_support | interface | jnp.any(pairs.wall, axis=1)
-    row_form = jnp.where((rows & (pressure >= 0.0))[:, None], interface_coefficients(pairs, **terms),
+    symmetric_row = (rows & (pressure >= 0.0))[:, None]
+    row_form = jnp.where(symmetric_row, interface_coefficients(pairs, **terms),
                          difference_coefficients(pairs, **terms))
     _, gamma, mu = ghost_sums
     surface_form, along = physical_surface_coefficients(pairs, surface, **terms, sigma0=sigma0,
