@@ -13,6 +13,14 @@ H/dx >= 80, every other row is reported. Writes the JSON (with the probe series)
 ``docs/impact_pressure.png`` (every resolution, the experiment and the delta-SPH curves of
 Marrone et al. 2011 and De Courcy et al. 2024) and the block ``impact-pressure`` of
 docs/validation.md. ``--render`` redraws figure and block from the JSON.
+
+``--diagnose`` runs the diagnosis of the run-up plateau at H/dx = 40 to T = 3.8
+(:func:`diagnose`): one factor of the scheme at a time (:data:`VARIANTS`, the wall part
+replaced as ``benchmarks/front_speed.py`` does), the P1 mean over T in [3, 3.5] and
+[3.5, 4], and, on the default, the pressure along the wall (extra sensors at
+:data:`WALL_HEIGHTS`), how close the first row of water comes to the wall plane, and the
+incoming layer against Ritter's shallow-water solution. It writes ``diagnosis`` in the JSON
+and the block ``impact-pressure-diagnosis`` of docs/validation.md.
 """
 from __future__ import annotations
 
@@ -49,6 +57,141 @@ def run(h_over_dx: int, t_end: float) -> dict:
                 probes={n: np.asarray(values[n])[::stride].tolist() for n in scene.probe_names})
 
 
+#: the diagnosis (:func:`diagnose`): one factor at a time, as front_speed.py's variants
+VARIANTS = {
+    "default": ([], None),
+    "no artificial viscosity, no shifting": (["solver.artificial_viscosity=0.0",
+                                              "solver.shifting=0.0"], None),
+    "beta 0.9": (["physics.beta=0.9"], None),
+    "no wall guard": ([], "guard"),
+}
+DIAGNOSIS_H_OVER_DX = 40
+DIAGNOSIS_T_END = 0.95                        # s: T = 3.84
+DIAGNOSIS_WINDOWS = ((3.0, 3.5), (3.5, 3.8))  # T: the first part of the plateau, where it misses
+WALL_HEIGHTS = (0.02, 0.06, 0.10, 0.16, 0.25, 0.40)  # m: extra sensors on the downstream wall
+LAYER_X = (2.4, 2.8)                          # m: where the incoming layer is compared with Ritter
+LAYER_T = (2.8, 3.2, 3.6)                     # T of the snapshots (frames every 0.025 s)
+
+
+def _window_means(T, P, windows):
+    return [float(np.mean(P[(T >= a) & (T < b)])) if T[-1] >= b else None for a, b in windows]
+
+
+def diagnose() -> dict:
+    """The run-up plateau at H/dx = 40 (module docstring): per variant the P1 means over
+    :data:`DIAGNOSIS_WINDOWS` and the status; on the default the wall pressure at
+    :data:`WALL_HEIGHTS` over the same windows, the first row's distance to the wall plane
+    (particles below 0.4 m within dx of it, in dx) and the incoming layer at :data:`LAYER_X`
+    (depth = particles in a strip 2 dx wide x dx^2 / 2 dx, mean u, momentum flux
+    rho sum u^2 dx / 2) with Ritter's (:func:`jsph.validation.ritter`, a reservoir of depth H
+    behind x = W; past its validity once the rarefaction has met the back wall at
+    t = W / sqrt(g H), T = 2, where it is an upper bound)."""
+    from front_speed import patched
+
+    from jsph import config, probes, rollout, scenes, validation
+    H, W = (validation.BUCHNER_GEOMETRY[k] for k in ("column_height", "column_width"))
+    extra = "".join(f'\n[[probes]]\nname = "W{round(y * 100):03d}"\nkind = "pressure"\n'
+                    f"position = [3.225, {y!r}]\nsize = 0.009\n" for y in WALL_HEIGHTS)
+    text = CONFIG.read_text() + extra
+    dx = H / DIAGNOSIS_H_OVER_DX
+    out = dict(h_over_dx=DIAGNOSIS_H_OVER_DX, t_end=DIAGNOSIS_T_END, windows=DIAGNOSIS_WINDOWS,
+               variants={})
+    for name, (overrides, part) in VARIANTS.items():
+        cfg = config.loads(text, [f"scene.dx={dx!r}", f"time.t_end={DIAGNOSIS_T_END!r}",
+                                  "output.snapshot_times=[]", *overrides])
+        scene = scenes.build(cfg)
+        g, rho = cfg.physics.gravity, cfg.physics.rho0
+        with patched(part):
+            _, traj = rollout.simulate(scene, progress=False, raise_on_fault=False)
+        s = traj.series
+        T = np.asarray(s["time"]) * math.sqrt(g / H)
+        values = probes.table(scene.probe_names, s)
+        scale = rho * g * H
+        out["variants"][name] = dict(
+            status="completed" if traj.completed else traj.fault_message,
+            t_reached=float(traj.final.time), steps=traj.steps,
+            p1=_window_means(T, np.asarray(values["P1"]) / scale, DIAGNOSIS_WINDOWS))
+        if name != "default":
+            continue
+        out["wall_profile"] = {f"{y:g}": _window_means(
+            T, np.asarray(values[f"W{round(y * 100):03d}"]) / scale, DIAGNOSIS_WINDOWS)
+            for y in WALL_HEIGHTS}
+        frames = traj.stacked_frames()
+        n = scene.static.n_moving
+        ft = np.asarray(frames["t"]) * math.sqrt(g / H)
+        wall_x = scene.geometry.tank_width
+        rows, layers = [], []
+        for T_snap in LAYER_T:
+            k = int(np.argmin(np.abs(ft - T_snap)))
+            pos = np.asarray(frames["position"][k, :n], float)
+            vel = np.asarray(frames["velocity"][k, :n], float)
+            first = (pos[:, 0] > wall_x - dx) & (pos[:, 1] < 0.4)
+            gap = (wall_x - pos[first, 0]) / dx
+            rows.append(dict(T=float(ft[k]), n=int(first.sum()), median=float(np.median(gap)),
+                             min=float(gap.min()), below_0_3=float(np.mean(gap < 0.3))))
+            t_snap = float(frames["t"][k])
+            for x0 in LAYER_X:
+                strip = np.abs(pos[:, 0] - x0) < dx
+                u = vel[strip, 0]
+                h_r, u_r = validation.ritter(x0, t_snap, H, W, g)
+                layers.append(dict(T=float(ft[k]), x=x0, depth=float(strip.sum() * dx / 2),
+                                   u=float(u.mean()), flux=float(rho * np.sum(u ** 2) * dx / 2),
+                                   ritter_depth=float(h_r), ritter_u=float(u_r),
+                                   ritter_flux=float(rho * u_r ** 2 * h_r)))
+        out["first_row"], out["layer"] = rows, layers
+    return out
+
+
+def experiment_mean(a, b) -> float:
+    """The experiment's P1 mean over T in [a, b) (its points linearly interpolated)."""
+    from jsph import validation
+    T, P = validation.pressure_reference("P1")
+    return float(np.mean(np.interp(np.arange(a, b, 0.005), T, P)))
+
+
+def wall_force(profile: dict, rho=1000.0, gravity=9.81) -> list[float]:
+    """Per window, ``int p dy`` over the wall sensors' heights (trapezoid, from the bed with
+    the lowest sensor's value), N/m: to set against the incoming layer's momentum flux."""
+    from jsph import validation
+    H = validation.BUCHNER_GEOMETRY["column_height"]
+    y = np.array([0.0] + [float(k) for k in profile])
+    columns = np.array(list(profile.values()), float).T  # [window, sensor]
+    return [float(rho * gravity * H * np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(y)))
+            for p in (np.concatenate([c[:1], c]) for c in columns)]
+
+
+def diagnosis_block(d) -> str:
+    w = [f"T in [{a:g}, {b:g}]" for a, b in d["windows"]]
+    lines = ["| variant | status | P1, " + " | P1, ".join(w) + " |", "|---|---|---|---|"]
+    for name, v in d["variants"].items():
+        status = v["status"]
+        cells = " | ".join("-" if m is None else f"{m:.3f}" for m in v["p1"])
+        lines.append(f"| {name} | {status} | {cells} |")
+    lines.append("| Buchner (2002), experiment | - | " + " | ".join(
+        f"{experiment_mean(a, b):.3f}" for a, b in d["windows"]) + " |")
+    lines += ["", "| wall sensor at y (m) | " + " | ".join(w) + " |", "|---|---|---|"]
+    for y, means in d["wall_profile"].items():
+        lines.append(f"| {y} | " + " | ".join(f"{m:.3f}" for m in means) + " |")
+    lines.append("| force on the wall, N/m | " + " | ".join(
+        f"{f:.0f}" for f in wall_force(d["wall_profile"])) + " |")
+    lines += ["", "| T | first-row particles (within dx of the wall, below 0.4 m) | median gap "
+              "to the wall plane (dx) | smallest (dx) | share under 0.3 dx |",
+              "|---|---|---|---|---|"]
+    for r in d["first_row"]:
+        lines.append(f"| {r['T']:.2f} | {r['n']} | {r['median']:.2f} | {r['min']:.2f} | "
+                     f"{100 * r['below_0_3']:.0f} % |")
+    lines += ["", "| T | x (m) | depth (m) | Ritter | mean u (m/s) | Ritter | "
+              "momentum flux (N/m) | Ritter |", "|---|---|---|---|---|---|---|---|"]
+    for r in d["layer"]:
+        lines.append(f"| {r['T']:.2f} | {r['x']:g} | {r['depth']:.3f} | {r['ritter_depth']:.3f} | "
+                     f"{r['u']:.2f} | {r['ritter_u']:.2f} | {r['flux']:.0f} | "
+                     f"{r['ritter_flux']:.0f} |")
+    return ("\n".join(lines) + f"\n\nP = p / (rho g H), T = t sqrt(g/H), H/dx = {d['h_over_dx']}, "
+            f"to t = {d['t_end']:g} s; the guard keeps particles 0.25 dx from the wall plane. "
+            "Written by `benchmarks/impact_pressure.py --diagnose` "
+            "(`docs/impact_pressure.json`, `diagnosis`).\n")
+
+
 def figure(result, path: Path):
     import matplotlib
     matplotlib.use("Agg")
@@ -76,19 +219,29 @@ def figure(result, path: Path):
     plt.close(fig)
 
 
+def _missing(value) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
+
+
+def _num(value) -> str:
+    return "-" if _missing(value) else f"{value:.3f}"
+
+
 def block(result) -> str:
     lines = ["| H/dx | sensor | quantity | jsph | experiment | target | result |",
              "|---|---|---|---|---|---|---|"]
     for r in result["runs"]:
         for row in r["rows"]:
-            verdict = ("reported" if row["passed"] is None else
+            verdict = ("not measured: the run ends too early" if _missing(row["mean"]) else
+                       "reported" if row["passed"] is None else
                        "met" if row["passed"] else "missed")
             sensor, quantity = row["quantity"].split(" ", 1)
-            lines.append(f"| {r['h_over_dx']} | {sensor} | {quantity} | {row['mean']:.3f} | "
-                         f"{row['max']:.3f} | {row['target']} | {verdict} |")
-    runs = "; ".join(f"H/dx = {r['h_over_dx']}: {r['n_moving']} particles, {r['steps']} steps, "
-                     f"{r['wall_time_s']:.0f} s" + ("" if r["completed"] else f", {r['fault']}")
-                     for r in result["runs"])
+            lines.append(f"| {r['h_over_dx']} | {sensor} | {quantity} | {_num(row['mean'])} | "
+                         f"{_num(row['max'])} | {row['target'].replace('|', chr(92) + '|')} | "
+                         f"{verdict} |")
+    runs = "; ".join(f"H/dx = {r['h_over_dx']}: {r['n_moving']} particles to t = "
+                     f"{r['t_reached']:g} s, {r['steps']} steps, {r['wall_time_s']:.0f} s"
+                     + ("" if r["completed"] else f", {r['fault']}") for r in result["runs"])
     return ("\n".join(lines) + f"\n\nP = p / (rho g H), T = t sqrt(g/H). {runs} "
             f"(stepping time, {result['machine']}). Written by `benchmarks/impact_pressure.py` "
             "(`docs/impact_pressure.json`, figure `docs/impact_pressure.png`).\n")
@@ -101,10 +254,17 @@ def main(argv=None):
     ap.add_argument("--json", default=str(ROOT / "docs" / "impact_pressure.json"))
     ap.add_argument("--doc", default=str(ROOT / "docs" / "validation.md"))
     ap.add_argument("--render", action="store_true")
+    ap.add_argument("--diagnose", action="store_true")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "benchmarks"))
     path = Path(args.json)
-    if args.render:
+    from jsph import io
+    if args.diagnose:
+        result = json.loads(path.read_text())
+        result["diagnosis"] = diagnose()
+        io.write_json(path, result)
+    elif args.render:
         result = json.loads(path.read_text())
     else:
         import os
@@ -114,15 +274,18 @@ def main(argv=None):
         runs = {r["h_over_dx"]: r for r in old["runs"]}
         for n in args.h_over_dx:
             runs[n] = run(n, args.t_end)
-        result = dict(runs=[runs[k] for k in sorted(runs)],
-                      machine=f"JAX {jax.__version__} on {jax.default_backend()}, "
-                              f"{os.cpu_count()} CPUs")
-        from jsph import io
+        result = {**old, "runs": [runs[k] for k in sorted(runs)],
+                  "machine": f"JAX {jax.__version__} on {jax.default_backend()}, "
+                             f"{os.cpu_count()} CPUs"}
         io.write_json(path, result)
     figure(result, path.with_suffix(".png"))
     from jsph.io import write_marker_block
     write_marker_block(args.doc, "impact-pressure", block(result))
     print(block(result))
+    if "diagnosis" in result:
+        text = diagnosis_block(result["diagnosis"])
+        write_marker_block(args.doc, "impact-pressure-diagnosis", text)
+        print(text)
 
 
 if __name__ == "__main__":

@@ -319,6 +319,23 @@ def dam_break_face_acceleration(y, width, height, gravity=9.81, n_terms=20000):
     return 2 * gravity / height * np.sum(np.cos(k * y) * np.tanh(k * width) / k, axis=-1)
 
 
+def ritter(x, t, depth, x_dam=0.0, gravity=9.81):
+    """Ritter's (1892) dry-bed dam break in shallow water: depth ``h`` [m] and velocity ``u``
+    [m/s] at ``x`` [m] and time ``t`` > 0 [s] for a reservoir of ``depth`` behind a dam at
+    ``x_dam`` (../shared/data/README.md, section 4). ``h = depth`` behind the rarefaction
+    (``x <= x_dam - t c0``, ``c0 = sqrt(g depth)``), ``h = 4/(9g) (c0 - (x - x_dam)/(2t))^2``
+    and ``u = 2/3 ((x - x_dam)/t + c0)`` inside it, dry beyond the front ``x_dam + 2 t c0``.
+    Frictionless and hydrostatic: an upper bound on the front speed, valid until the
+    rarefaction reaches the back wall (t = width / c0)."""
+    x = np.asarray(x, float) - x_dam
+    c0 = math.sqrt(gravity * depth)
+    inside = (x > -t * c0) & (x < 2 * t * c0)
+    h = np.where(x <= -t * c0, depth,
+                 np.where(inside, 4 / (9 * gravity) * (c0 - x / (2 * t)) ** 2, 0.0))
+    u = np.where(inside, 2 / 3 * (x / t + c0), 0.0)
+    return h, u
+
+
 # --- impact pressure on the downstream wall: Buchner (2002) ---
 #: the set-up (m): column H x W at the left of a tank; sensor middles on the right wall
 BUCHNER_GEOMETRY = dict(column_height=0.6, column_width=1.2, tank_width=3.22)

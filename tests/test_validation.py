@@ -134,6 +134,26 @@ def test_hydrostatic_tank_wall_distance(tank_at_rest):
     assert wall_gap(scene, traj) >= 0.5 * scene.geometry.dx
 
 
+def test_ritter_moves_the_released_water_downstream_and_meets_its_front():
+    """Ritter's dry-bed solution: the water found downstream of the dam is the water gone
+    from behind it; at the dam h = 4/9 of the depth and u = 2/3 sqrt(g depth) at any t; the
+    depth falls to zero and u rises to 2 sqrt(g depth) at the front x = 2 t sqrt(g depth)."""
+    depth, g = 0.6, 9.81
+    c0 = np.sqrt(g * depth)
+    x = np.linspace(-3.0, 4.0, 700001)
+    for t in (0.1, 0.4):
+        h, u = validation.ritter(x, t, depth, 0.0, g)
+        step = x[1] - x[0]  # uniform grid: sums are the integrals
+        gained = np.sum(np.where(x > 0, h, 0.0)) * step
+        lost = np.sum(np.where(x <= 0, depth - h, 0.0)) * step
+        assert gained == pytest.approx(lost, rel=1e-4)
+        h0, u0 = validation.ritter(0.0, t, depth, 0.0, g)
+        assert h0 == pytest.approx(4 * depth / 9) and u0 == pytest.approx(2 * c0 / 3)
+        hf, uf = validation.ritter(2 * t * c0 * (1 - 1e-6), t, depth, 0.0, g)
+        assert hf < 1e-9 and uf == pytest.approx(2 * c0, rel=1e-5)
+        assert validation.ritter(2 * t * c0 * 1.001, t, depth, 0.0, g)[0] == 0.0
+
+
 def test_exact_hydrostatic_pressure_is_layered():
     """Two layers on a lattice column: slope rho_f g above the interface, rho_s g below,
     and zero at the water's physical surface, half a spacing above the top particle."""
@@ -383,14 +403,14 @@ def _missed(prefix, key, reason):
 @pytest.mark.slow
 @pytest.mark.parametrize("prefix, key", [
     _missed("front Z (aligned", "mean",
-            "dx = 0.004, aligned at Z = 1.44: mean 2.6 % (target 2 %; 2.2 % at 0.008, 3.1 % at "
+            "dx = 0.004, aligned at Z = 1.44: mean 2.7 % (target 2 %; 2.5 % at 0.008, 2.3 % at "
             "0.016). The front is slower than the experiment's; docs/validation.md."),
     _missed("front Z (aligned", "max",
-            "dx = 0.004, aligned at Z = 1.44: max 4.4 % (target 4 %; 3.9 % at 0.008). "
+            "dx = 0.004, aligned at Z = 1.44: max 4.6 % (target 4 %; 4.4 % at 0.008). "
             "docs/validation.md."),
     _missed("front speed", "mean",
-            "dx = 0.004: front speed dZ/dT 1.211 against Table 2's 1.281, -5.4 % (target 3 %; "
-            "-5.4 % at 0.008, -7.7 % at 0.016). docs/validation.md, 'Why the front is slow'."),
+            "dx = 0.004: front speed dZ/dT 1.206 against Table 2's 1.281, -5.8 % (target 3 %; "
+            "-6.5 % at 0.008, -6.6 % at 0.016). docs/validation.md, 'Why the front is slow'."),
 ])
 def test_dam_break_dx_0004_front_targets(ladder_rungs, prefix, key):
     """One assertion per front target at dx = 0.004 on the ladder's geometry."""
@@ -399,10 +419,9 @@ def test_dam_break_dx_0004_front_targets(ladder_rungs, prefix, key):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "from dx = 0.008 to 0.004 the aligned error rises, 2.2 -> 2.6 %, and the speed error stays "
-    "at -5.4 % (-7.7 % at 0.016). With P = 0 at the physical surface the coarse rungs gained "
-    "most (they had 3.2 % and -7.0 % at 0.008); what is left does not shrink with dx. "
-    "docs/validation.md, 'Why the front is slow'."))
+    "from dx = 0.008 to 0.004 the aligned error rises, 2.5 -> 2.7 % (2.3 % at 0.016), while "
+    "the speed error falls, -6.5 -> -5.8 % (-6.6 % at 0.016): the aligned error does not "
+    "shrink with dx. docs/validation.md, 'Why the front is slow'."))
 def test_dam_break_front_errors_fall_under_refinement(ladder_rungs):
     """From dx = 0.008 to 0.004 on one geometry the aligned error and the speed error both
     fall."""
@@ -414,10 +433,11 @@ def test_dam_break_front_errors_fall_under_refinement(ladder_rungs):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "the fronts at dx = 0.008 and 0.004 differ by 3.3 % (max |dZ|/Z over T in [0, 3], target "
-    "3 %; 6.2 % between 0.016 and 0.008, so the difference shrinks). Most of it is built before "
+    "the fronts at dx = 0.008 and 0.004 differ by 3.7 % (max |dZ|/Z over T in [0, 3], target "
+    "3 %; 5.0 % between 0.016 and 0.008, so the difference shrinks). Most of it is built before "
     "T = 0.6 at the toe, where the exact acceleration diverges like ln(1/y). docs/validation.md."))
 def test_dam_break_fronts_converge_under_refinement(ladder_rungs):
     (a, coarse), (_, fine) = ladder_rungs[0.008], ladder_rungs[0.004]
     assert validation.front_difference(coarse["time"], coarse["front"], fine["time"],
                                        fine["front"], a) <= 0.03
+
