@@ -90,8 +90,9 @@ def diagnose() -> dict:
 
     from jsph import config, probes, rollout, scenes, validation
     H, W = (validation.BUCHNER_GEOMETRY[k] for k in ("column_height", "column_width"))
+    wall = config.load(CONFIG).scene.tank_width  # the sensors' wall plane
     extra = "".join(f'\n[[probes]]\nname = "W{round(y * 100):03d}"\nkind = "pressure"\n'
-                    f"position = [3.225, {y!r}]\nsize = 0.009\n" for y in WALL_HEIGHTS)
+                    f"position = [{wall!r}, {y!r}]\nsize = 0.009\n" for y in WALL_HEIGHTS)
     text = CONFIG.read_text() + extra
     dx = H / DIAGNOSIS_H_OVER_DX
     out = dict(h_over_dx=DIAGNOSIS_H_OVER_DX, t_end=DIAGNOSIS_T_END, windows=DIAGNOSIS_WINDOWS,

@@ -441,3 +441,39 @@ def test_dam_break_fronts_converge_under_refinement(ladder_rungs):
     assert validation.front_difference(coarse["time"], coarse["front"], fine["time"],
                                        fine["front"], a) <= 0.03
 
+
+@pytest.fixture(scope="module")
+def buchner_h80():
+    """The Buchner (2002) set-up at H/dx = 80 (12,800 particles) to t = 1.3 s, T = 5.3, past
+    every scored window (the noise's running mean reaches T = 5.1): the rows of
+    :func:`jsph.validation.buchner_report` by quantity. About 25 min on 2 cores."""
+    run = load_benchmark("impact_pressure").run(80, 1.3)
+    assert run["completed"] and run["fault"] is None, run["fault"]
+    return _rows_by_quantity(run["rows"])
+
+
+def _buchner(quantity, reason=None):
+    marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
+    return pytest.param(quantity, marks=marks, id=quantity.split(",")[0].replace(" ", "-"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("quantity", [
+    _buchner("P1 first arrival T (P > 0.3)",
+             "H/dx = 80: P1 crosses 0.3 rho g H at T = 2.733, the experiment at 2.573 (+0.16, "
+             "target 0.05; 3.039 at H/dx = 40): the signal starts on time and rises slowly. "
+             "docs/validation.md, 'Why the lower sensor reads low in the run-up'."),
+    _buchner("P1 plateau mean, T in [3.5, 5]",
+             "H/dx = 80: plateau 0.376 rho g H against the experiment's 0.543 (-31 %, target "
+             "10 %; 0.363 at H/dx = 40). docs/validation.md, 'Why the lower sensor reads low'."),
+    _buchner("P1 peak after T = 3"),
+    _buchner("P1 noise, T in [3, 5]",
+             "H/dx = 80: noise 0.087 rho g H (std of P minus its 0.2-T running mean, target 0.05; "
+             "0.059 at H/dx = 40): it grows with resolution. docs/validation.md."),
+])
+def test_buchner_lower_sensor_targets_at_h_over_dx_80(buchner_h80, quantity):
+    """One assertion per target of the impact pressure at P1 (the validation issue's):
+    arrival within 0.05 in T, plateau within 10 %, no sample after T = 3 above twice the
+    experiment's peak, noise <= 0.05 rho g H."""
+    row = buchner_h80[quantity]
+    assert row["passed"] is True, row
