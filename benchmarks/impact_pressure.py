@@ -17,7 +17,7 @@ docs/validation.md. ``--render`` redraws figure and block from the JSON.
 ``--diagnose`` runs the diagnosis of the run-up plateau at H/dx = 40 to T = 3.8
 (:func:`diagnose`): one factor of the scheme at a time (:data:`VARIANTS`, the wall part
 replaced as ``benchmarks/front_speed.py`` does), the P1 mean over T in [3, 3.5] and
-[3.5, 4], and, on the default, the pressure along the wall (extra sensors at
+[3.5, 3.8], and, on the default, the pressure along the wall (extra sensors at
 :data:`WALL_HEIGHTS`), how close the first row of water comes to the wall plane, and the
 incoming layer against Ritter's shallow-water solution. It writes ``diagnosis`` in the JSON
 and the block ``impact-pressure-diagnosis`` of docs/validation.md.
@@ -120,14 +120,13 @@ def diagnose() -> dict:
         frames = traj.stacked_frames()
         n = scene.static.n_moving
         ft = np.asarray(frames["t"]) * math.sqrt(g / H)
-        wall_x = scene.geometry.tank_width
         rows, layers = [], []
         for T_snap in LAYER_T:
             k = int(np.argmin(np.abs(ft - T_snap)))
             pos = np.asarray(frames["position"][k, :n], float)
             vel = np.asarray(frames["velocity"][k, :n], float)
-            first = (pos[:, 0] > wall_x - dx) & (pos[:, 1] < 0.4)
-            gap = (wall_x - pos[first, 0]) / dx
+            first = (pos[:, 0] > wall - dx) & (pos[:, 1] < 0.4)
+            gap = (wall - pos[first, 0]) / dx
             rows.append(dict(T=float(ft[k]), n=int(first.sum()), median=float(np.median(gap)),
                              min=float(gap.min()), below_0_3=float(np.mean(gap < 0.3))))
             t_snap = float(frames["t"][k])
@@ -165,9 +164,8 @@ def diagnosis_block(d) -> str:
     w = [f"T in [{a:g}, {b:g}]" for a, b in d["windows"]]
     lines = ["| variant | status | P1, " + " | P1, ".join(w) + " |", "|---|---|---|---|"]
     for name, v in d["variants"].items():
-        status = v["status"]
-        cells = " | ".join("-" if m is None else f"{m:.3f}" for m in v["p1"])
-        lines.append(f"| {name} | {status} | {cells} |")
+        cells = " | ".join(_num(m) for m in v["p1"])
+        lines.append(f"| {name} | {v['status']} | {cells} |")
     lines.append("| Buchner (2002), experiment | - | " + " | ".join(
         f"{experiment_mean(a, b):.3f}" for a, b in d["windows"]) + " |")
     lines += ["", "| wall sensor at y (m) | " + " | ".join(w) + " |", "|---|---|---|"]

@@ -21,8 +21,8 @@ point runs in its own process (so its peak resident memory is its own): the scen
 Results go to ``docs/speed_accuracy.json`` (``points``, ``peers`` -- written by
 ``benchmarks/peers/run_peers.py``, PySPH 1.0b2 on the same scene -- and ``machine``), the chart to
 ``docs/speed_accuracy.png`` (stepping time per simulated second, log, against the aligned
-front error, the Pareto front marked), the Pareto points and the default to the README block
-``speed-accuracy`` and every point to the block ``speed-accuracy-points`` of docs/performance.md. ``--scaling`` adds the cost per particle per CG iteration (the PPE
+front error, the Pareto front marked), a summary (the default, the cheapest Pareto point, the
+peers) to the README block ``speed-accuracy`` and every point to the block ``speed-accuracy-points`` of docs/performance.md. ``--scaling`` adds the cost per particle per CG iteration (the PPE
 matvec, the unit of the solve) for tanks of 1k to 100k+ particles (``scaling`` in the JSON,
 ``docs/matvec_scaling.png``). ``--render`` redraws chart and README block from the JSON.
 """
@@ -221,14 +221,33 @@ def scaling_chart(result, path: Path):
     plt.close(fig)
 
 
-def table(result, short: bool = False) -> str:
-    """The points as a markdown table (``short``: the Pareto front and the default only)."""
+def readme_summary(result) -> str:
+    """Two sentences for the README: the default, the cheapest Pareto point and the peers."""
+    points = {p["name"]: p for p in result["points"]}
+    d = points["default"]
+    cheap = min((points[n] for n in result["pareto"]), key=lambda p: p["wall_per_sim_s"])
+
+    def point(p):
+        return (f"{p['wall_per_sim_s']:.0f} s of stepping per simulated second, aligned front "
+                f"error {100 * p['front_error_aligned']:.1f} %, front speed "
+                f"{100 * p['front_speed_error']:+.1f} %")
+    text = (f"Default ({d['n_moving']} water particles, float32): {point(d)}; the cheapest "
+            f"setting on the Pareto front, {cheap['name']}: {point(cheap)}.")
+    peers = [p for p in result.get("peers", []) if p["status"] == "completed"]
+    if peers:
+        text += " Same scene, same machine: " + "; ".join(
+            f"{p['name']} {p['wall_per_sim_s']:.0f} s, {100 * p['front_error_aligned']:.1f} %"
+            for p in peers) + "."
+    return (text + f" Measured at commit {result['machine']['commit']} on "
+            f"{result['machine']['cpu_count']} CPUs; every point: docs/performance.md.\n")
+
+
+def table(result) -> str:
+    """Every point as a markdown table (docs/performance.md)."""
     rows = {p["name"]: p for p in result["points"]}
     lines = ["| setting | s per simulated s | compile s | steps | CG it. mean | peak MB | "
              "front error (aligned) | front speed error |", "|---|---|---|---|---|---|---|---|"]
     for p in sorted(result["points"], key=lambda p: p["wall_per_sim_s"]):
-        if short and p["name"] not in result["pareto"] and p["name"] != "default":
-            continue
         if p["status"] != "completed":
             lines.append(f"| {p['name']} | {p['status']} at t = {p['t_reached']:.3f} s | | | | | | |")
             continue
@@ -323,7 +342,7 @@ def main():
     chart(result, path.with_suffix(".png"))
     if result.get("scaling"):
         scaling_chart(result, path.parent / "matvec_scaling.png")
-    write_marker_block(Path(args.readme), "speed-accuracy", table(result, short=True))
+    write_marker_block(Path(args.readme), "speed-accuracy", readme_summary(result))
     write_marker_block(Path(args.doc), "speed-accuracy-points", table(result))
 
 
