@@ -148,20 +148,32 @@ def _revision() -> str | None:
 
 
 def _selected(r: dict, only_dx, only_scheme, only_courant) -> bool:
+    """Whether a run of the plan, or a run's record, is in the selection."""
+    r = {**r.get("params", {}), **r}
     return ((not only_dx or r["dx"] in only_dx) and (not only_scheme or r["scheme"] in only_scheme)
             and (not only_courant or r["courant"] in only_courant))
 
 
 def measure(json_path: Path, t_end: float, only_dx, resume: bool, only_scheme=None,
-            only_courant=None) -> dict:
+            only_courant=None, redo: bool = False) -> dict:
+    """Run the plan's runs that are not in ``json_path`` yet (``resume``; else all) and
+    are selected by ``only_*``; ``redo``: run the selected ones again even if they are in
+    (after a change to the step), replacing their records and their batches'."""
     import jax
     jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
     from jsph.io import _jsonable
     old = json.loads(json_path.read_text()) if resume and json_path.exists() else {}
     done = {_key(r): r for r in old.get("runs", [])} if old.get("t_end") == t_end else {}
+    redone = set()
+    if redo:
+        redone = {(k[0], k[1], dict(zip(PARAMS, k[2:]))["courant"]) for k, r in done.items()
+                  if _selected(r, only_dx, only_scheme, only_courant)}
+        done = {k: r for k, r in done.items() if not _selected(r, only_dx, only_scheme, only_courant)}
     out = dict(config=str(CONFIG.relative_to(ROOT)), t_end=t_end, kappa_max=KAPPA_MAX,
                axes=AXES, default=DEFAULT, user_region=USER_REGION,
-               runs=list(done.values()), batches=old.get("batches", []) if done else [])
+               runs=list(done.values()),
+               batches=[b for b in old.get("batches", []) if (b["scheme"], b["dx"], b["courant"])
+                        not in redone] if done else [])
     todo = [r for r in plan() if _key(r) not in done
             and _selected(r, only_dx, only_scheme, only_courant)]
     revision = _revision()
@@ -380,6 +392,8 @@ def main(argv=None):
     ap.add_argument("--only-scheme", nargs="*", default=None, choices=SCHEMES)
     ap.add_argument("--only-courant", type=float, nargs="*", default=None)
     ap.add_argument("--resume", action="store_true", help="skip the runs already in --json")
+    ap.add_argument("--redo", action="store_true",
+                    help="with --resume: run the selected runs again (after a change to the step)")
     ap.add_argument("--render", action="store_true", help="redraw from --json, run nothing")
     args = ap.parse_args(argv)
     json_path = Path(args.json)
@@ -387,7 +401,7 @@ def main(argv=None):
         data = json.loads(json_path.read_text())
     else:
         data = measure(json_path, args.t_end, args.only_dx, args.resume, args.only_scheme,
-                       args.only_courant)
+                       args.only_courant, redo=args.redo)
         data = json.loads(json_path.read_text())
     render(data, json_path.parent, Path(args.readme), Path(args.doc))
     print(readme_block(data))

@@ -93,8 +93,8 @@ class Params:
       courant: Courant number on the particle spacing, ``dt <= courant dx / |u|max``.
       dt_max: upper bound on the time step, s.
       relaxation_time: density-error relaxation time of the mixed source, s
-        (``(sigma0 - sigma*) / (sigma0 tau^2)``); see :mod:`jsph.physics.ppe`. A scene sets
-        ``1.5 dx / sqrt(2 g H)``.
+        (``(sigma0 - sigma*) / (sigma0 tau dt)``: a density error decays as
+        ``exp(-t / tau)``); see :mod:`jsph.physics.ppe`. A scene sets ``1.5 dx / sqrt(2 g H)``.
       art_visc: Monaghan artificial-viscosity coefficient alpha between approaching
         fluid pairs (0 switches it off).
       sound_speed: reference speed in the artificial viscosity, m/s. A scene sets

@@ -1,9 +1,11 @@
 """Stability where methods fail: the default configuration and its neighbourhood to 2 s, the
 stability map's plan, and the long run (benchmarks/stability.py, benchmarks/long_run.py,
 docs/stability.md). The fault detectors' own cases are in tests/test_reliability.py."""
+import json
 from pathlib import Path
 
 import numpy as np
+
 import pytest
 
 from conftest import load_benchmark, simulate_config
@@ -135,6 +137,37 @@ def test_stability_summary_counts_each_status():
     assert "2 of 4 completed" in text and "2 of 3 completed" in text and "skin" not in text
     assert "1 x skin" in stability.readme_block(data, detail=True)
     assert "Every run of the map inside c 1-2.65, courant 0.1," in text
+
+
+def test_stability_redo_replaces_only_the_selected_runs(tmp_path, monkeypatch):
+    """``--resume --redo`` (after a change to the step) runs the selected runs again and
+    replaces their records and batches; every other run and batch is kept as it was."""
+    stability = load_benchmark("stability")
+    plan = stability.plan()
+
+    def fake_batch(key, runs, t_end):
+        recs = [dict(params={k: r[k] for k in stability.PARAMS}, scheme=r["scheme"], dx=r["dx"],
+                     status="completed", new=True) for r in runs]
+        return recs, dict(scheme=key[0], dx=key[1], members=len(runs))
+
+    monkeypatch.setattr(stability, "run_batch", fake_batch)
+    monkeypatch.setattr(stability, "_revision", lambda: "new")
+    path = tmp_path / "map.json"
+    old_runs = [dict(params={k: r[k] for k in stability.PARAMS}, scheme=r["scheme"], dx=r["dx"],
+                     status="completed") for r in plan]
+    old_batches = [dict(scheme=s, dx=dx, courant=c, revision="old")
+                   for (s, dx, c), _ in stability.batches(plan)]
+    path.write_text(json.dumps(dict(t_end=2.0, runs=old_runs, batches=old_batches)))
+    out = stability.measure(path, 2.0, [0.004], True, ["jsph"], None, redo=True)
+    selected = [r for r in out["runs"] if r["scheme"] == "jsph" and r["dx"] == 0.004]
+    assert len(out["runs"]) == len(plan) and selected and all(r.get("new") for r in selected)
+    assert not any(r.get("new") for r in out["runs"] if r not in selected)
+    revisions = {(b["scheme"], b["dx"]): b["revision"] for b in out["batches"]}
+    assert revisions[("jsph", 0.004)] == "new" and revisions[("seed", 0.004)] == "old"
+    assert len(out["batches"]) == len(old_batches)
+    # without --redo nothing is run again
+    out = stability.measure(path, 2.0, [0.004], True, ["jsph"], None)
+    assert len(out["runs"]) == len(plan)
 
 
 @pytest.fixture(scope="module")

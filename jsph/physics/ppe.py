@@ -28,15 +28,17 @@ own rest state (phase-blind number density):
 * ``density_invariant`` (Shao & Lo 2003): ``(sigma0 - sigma*_a) / (sigma0 dt^2)``.
 * ``divergence_free`` (M-I-SPH continuity form; Cummins & Rudman 1999):
   ``div u*_a / dt`` with ``div u*_a = -sum_b V_b u*_ab . grad_a W_ab``, ``V_b = 1/sigma_b``.
-* ``mixed`` (Asai et al. 2012, with a fixed relaxation time tau instead of a weight alpha
-  on ``1/dt^2``, so the source does not stiffen when dt shrinks):
-  ``div u*_a / dt + (sigma0 - sigma*_a) / (sigma0 tau^2)``.
+* ``mixed`` (Asai et al. 2012, with a fixed relaxation time tau for their weight,
+  ``alpha = dt / tau``): ``div u*_a / dt + (sigma0 - sigma*_a) / (sigma0 tau dt)``. The
+  projection leaves ``div u^{n+1} = -(sigma0 - sigma*)/(sigma0 tau)``, so a density error
+  decays as ``exp(-t / tau)`` whatever the time step (docs/method.md, "Pressure Poisson
+  equation").
 
 Near the free surface (the P = 0 rows and their neighbours, whose kernel support the
 surface cuts) ``sigma*`` is low by truncation -- about 2 % one row in on the lattice --
 not by expansion, so scheme ``"jsph"`` takes the density error there as compression only,
 ``min(sigma0 - sigma*, 0)`` (:func:`density_error_near_surface`; docs/method.md, "Pressure
-at the free surface"). Read as expansion, that deficit is a sink ``0.02 / tau^2`` under
+at the free surface"). Read as expansion, that deficit is a sink ``0.02 / (tau dt)`` under
 every free surface: with tau proportional to dx it offsets the pressure under the
 dam-break column at every dx, pulls the upper face inward at the start, and grows relative
 to the near-surface pressures (proportional to dx) as dx shrinks.
@@ -149,7 +151,7 @@ def source_term(kind: str, *, div_u_star, density_error, dt, relaxation_time):
     if kind == "divergence_free":
         return div_u_star / dt
     if kind == "mixed":
-        return div_u_star / dt + density_error / relaxation_time**2
+        return div_u_star / dt + density_error / (relaxation_time * dt)
     raise ValueError(f"unknown source term {kind!r}")
 
 
