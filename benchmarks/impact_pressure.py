@@ -49,7 +49,9 @@ def run(h_over_dx: int, t_end: float) -> dict:
     rows = validation.buchner_report(s["time"], values, gravity=cfg.physics.gravity,
                                      rho=cfg.physics.rho0, targets=h_over_dx >= 80)
     stride = max(1, len(s["time"]) // 4000)  # keep the JSON small: about 4000 samples
+    from jsph.io import revision
     return dict(h_over_dx=h_over_dx, dx=cfg.scene.dx, n_moving=scene.static.n_moving,
+                revision=revision(ROOT),
                 steps=traj.steps, t_reached=float(traj.final.time), completed=traj.completed,
                 fault=traj.fault_message or None, wall_time_s=traj.wall_time_s,
                 total_time_s=time.perf_counter() - start, rows=rows,
@@ -240,7 +242,8 @@ def block(result) -> str:
                          f"{verdict} |")
     runs = "; ".join(f"H/dx = {r['h_over_dx']}: {r['n_moving']} particles to t = "
                      f"{r['t_reached']:g} s, {r['steps']} steps, {r['wall_time_s']:.0f} s"
-                     + ("" if r["completed"] else f", {r['fault']}") for r in result["runs"])
+                     + ("" if r["completed"] else f", {r['fault']}")
+                     + f", commit {r.get('revision') or 'not recorded'}" for r in result["runs"])
     return ("\n".join(lines) + f"\n\nP = p / (rho g H), T = t sqrt(g/H). {runs} "
             f"(stepping time, {result['machine']}). Written by `benchmarks/impact_pressure.py` "
             "(`docs/impact_pressure.json`, figure `docs/impact_pressure.png`).\n")

@@ -139,12 +139,8 @@ def run_batch(key, runs: list[dict], t_end: float) -> tuple[list[dict], dict]:
 
 def _revision() -> str | None:
     """The checkout's commit (each batch records the code it measured), or None."""
-    import subprocess
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                              capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
+    from jsph.io import revision
+    return revision(ROOT)
 
 
 def _selected(r: dict, only_dx, only_scheme, only_courant) -> bool:

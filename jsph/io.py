@@ -26,6 +26,17 @@ class OutputExistsError(FileExistsError):
     """The output folder holds something and ``--force`` was not given."""
 
 
+def revision(root) -> str | None:
+    """The short commit of the git checkout at ``root`` (a benchmark records the code it
+    measured), or None outside a checkout."""
+    import subprocess
+    try:
+        return subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                              capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
 def atomic_write_bytes(path, data: bytes):
     """Write ``data`` to a temporary file next to ``path`` and rename it into place: ``path``
     is the old file or the new one, never a part; no temporary file is left on failure."""

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jsph
-from conftest import simulate_config
+from conftest import ROOT, simulate_config
 from jsph import config, rollout, scenes, schemes, state, validation
 
 SMALL = ("scene.dx=0.016", "scene.tank_width=0.576", "time.frame_interval=0.01")
@@ -96,3 +96,30 @@ def test_progress_bar_ends_at_the_end_time_without_warnings(capsys):
         jsph.simulate(scene, t_end=0.03, progress=True)
     err = capsys.readouterr().err
     assert "0.030/0.030 s" in err and "clamping" not in err
+
+
+@pytest.mark.parametrize("dt_max", [1.0e-4, 4.0e-4])
+def test_mixed_source_relaxes_a_density_error_in_tau_at_every_time_step(dt_max):
+    """The tank at rest compressed by 1 % in depth: one step from rest leaves its interior
+    expanding at ``div u = -(sigma0 - sigma*) / (sigma0 tau)``, the rate that relaxes the
+    error in ``tau``, whatever the time step (docs/method.md, "Pressure Poisson equation").
+    The density term's earlier weight ``1/tau^2`` gave a rate proportional to dt, about
+    ``tau / dt`` times too slow (190 times at dt = 1e-4 s here, 50 times at 4e-4 s)."""
+    cfg = config.load(ROOT / "configs" / "hydrostatic.toml",
+                      [f"scene.dx={1.0 / 18!r}", "scene.wall_height=1.5",
+                       f"time.dt_max={dt_max!r}"])
+    scene = scenes.build(cfg)
+    static, params, start = scene.static, scene.params, scene.particles
+    m, eps = static.n_moving, 0.01
+    position = start.position.at[:m, 1].multiply(1.0 - eps)  # the bed is at y = 0
+    particles = start.replace(position=position)
+    final, records, faults = jax.jit(rollout.unroll, static_argnums=(0, 3))(
+        static, particles, params, 1)
+    assert int(faults[0]) == 0 and float(records["dt"][0]) == pytest.approx(dt_max, rel=1e-6)
+    x, y = np.asarray(position[:m, 0]), np.asarray(position[:m, 1])
+    depth = float(np.max(y))
+    inner = (np.abs(x - 0.5) < 0.3) & (y > 0.25 * depth) & (y < 0.7 * depth)
+    u_y = np.asarray(final.velocity[:m, 1])[inner]
+    slope = np.polyfit(y[inner], u_y, 1)[0]  # du_y/dy: the expansion rate, 1/s
+    expected = (1.0 / (1.0 - eps) - 1.0) / float(params.relaxation_time)
+    assert slope == pytest.approx(expected, rel=0.2)
