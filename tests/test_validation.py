@@ -319,10 +319,10 @@ def test_dam_break_column_height_energy_and_volume_at_dx_0008(dam_break_run):
 @pytest.mark.slow
 @pytest.mark.ci
 def test_dam_break_volume_within_one_percent(dam_break_run):
-    """Volume within 1 % to 1 s at dx = 0.008 (measured: -0.998 % at 0.49 s, the run-up at
-    the right wall, a margin float32 round-off can take; +1.13 % at 1.0 s with P = 0 on the
-    surface particles). The volume is the mean number density of the particles with a
-    complete kernel support."""
+    """Volume within 1 % to 1 s at dx = 0.008 (measured: 0.46 % since the density term relaxes
+    in tau, 18531ab; -0.998 % at 0.49 s before it, the run-up at the right wall; +1.13 % at
+    1.0 s with P = 0 on the surface particles). The volume is the mean number density of the
+    particles with a complete kernel support."""
     s = dam_break_run[1].series
     assert np.max(np.abs(s["volume"] / s["volume"][0] - 1)) < 0.01
 
@@ -403,14 +403,14 @@ def _missed(prefix, key, reason):
 @pytest.mark.slow
 @pytest.mark.parametrize("prefix, key", [
     _missed("front Z (aligned", "mean",
-            "dx = 0.004, aligned at Z = 1.44: mean 2.7 % (target 2 %; 2.5 % at 0.008, 2.3 % at "
+            "dx = 0.004, aligned at Z = 1.44: mean 2.8 % (target 2 %; 2.4 % at 0.008, 2.3 % at "
             "0.016). The front is slower than the experiment's; docs/validation.md."),
     _missed("front Z (aligned", "max",
-            "dx = 0.004, aligned at Z = 1.44: max 4.6 % (target 4 %; 4.4 % at 0.008). "
+            "dx = 0.004, aligned at Z = 1.44: max 4.7 % (target 4 %; 4.1 % at 0.008). "
             "docs/validation.md."),
     _missed("front speed", "mean",
-            "dx = 0.004: front speed dZ/dT 1.206 against Table 2's 1.281, -5.8 % (target 3 %; "
-            "-6.5 % at 0.008, -6.6 % at 0.016). docs/validation.md, 'Why the front is slow'."),
+            "dx = 0.004: front speed dZ/dT 1.207 against Table 2's 1.281, -5.7 % (target 3 %; "
+            "-6.1 % at 0.008, -6.5 % at 0.016). docs/validation.md, 'Why the front is slow'."),
 ])
 def test_dam_break_dx_0004_front_targets(ladder_rungs, prefix, key):
     """One assertion per front target at dx = 0.004 on the ladder's geometry."""
@@ -419,8 +419,8 @@ def test_dam_break_dx_0004_front_targets(ladder_rungs, prefix, key):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "from dx = 0.008 to 0.004 the aligned error rises, 2.5 -> 2.7 % (2.3 % at 0.016), while "
-    "the speed error falls, -6.5 -> -5.8 % (-6.6 % at 0.016): the aligned error does not "
+    "from dx = 0.008 to 0.004 the aligned error rises, 2.4 -> 2.8 % (2.3 % at 0.016), while "
+    "the speed error falls, -6.1 -> -5.7 % (-6.5 % at 0.016): the aligned error does not "
     "shrink with dx. docs/validation.md, 'Why the front is slow'."))
 def test_dam_break_front_errors_fall_under_refinement(ladder_rungs):
     """From dx = 0.008 to 0.004 on one geometry the aligned error and the speed error both
@@ -433,7 +433,7 @@ def test_dam_break_front_errors_fall_under_refinement(ladder_rungs):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "the fronts at dx = 0.008 and 0.004 differ by 3.7 % (max |dZ|/Z over T in [0, 3], target "
+    "the fronts at dx = 0.008 and 0.004 differ by 3.6 % (max |dZ|/Z over T in [0, 3], target "
     "3 %; 5.0 % between 0.016 and 0.008, so the difference shrinks). Most of it is built before "
     "T = 0.6 at the toe, where the exact acceleration diverges like ln(1/y). docs/validation.md."))
 def test_dam_break_fronts_converge_under_refinement(ladder_rungs):
