@@ -155,8 +155,6 @@ def measure(json_path: Path, t_end: float, only_dx, resume: bool, only_scheme=No
     """Run the plan's runs that are not in ``json_path`` yet (``resume``; else all) and
     are selected by ``only_*``; ``redo``: run the selected ones again even if they are in
     (after a change to the step), replacing their records and their batches'."""
-    import jax
-    jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
     from jsph.io import _jsonable
     old = json.loads(json_path.read_text()) if resume and json_path.exists() else {}
     done = {_key(r): r for r in old.get("runs", [])} if old.get("t_end") == t_end else {}
@@ -393,6 +391,9 @@ def main(argv=None):
     ap.add_argument("--render", action="store_true", help="redraw from --json, run nothing")
     args = ap.parse_args(argv)
     json_path = Path(args.json)
+    if not args.render:  # one CPU device per core for the batches, before JAX starts
+        import jax
+        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
     if args.render:
         data = json.loads(json_path.read_text())
     else:
