@@ -160,7 +160,7 @@ def measure(json_path: Path, t_end: float, only_dx, resume: bool, only_scheme=No
     done = {_key(r): r for r in old.get("runs", [])} if old.get("t_end") == t_end else {}
     redone = set()
     if redo:
-        redone = {(k[0], k[1], dict(zip(PARAMS, k[2:]))["courant"]) for k, r in done.items()
+        redone = {(r["scheme"], r["dx"], r["params"]["courant"]) for r in done.values()
                   if _selected(r, only_dx, only_scheme, only_courant)}
         done = {k: r for k, r in done.items() if not _selected(r, only_dx, only_scheme, only_courant)}
     out = dict(config=str(CONFIG.relative_to(ROOT)), t_end=t_end, kappa_max=KAPPA_MAX,
@@ -391,12 +391,11 @@ def main(argv=None):
     ap.add_argument("--render", action="store_true", help="redraw from --json, run nothing")
     args = ap.parse_args(argv)
     json_path = Path(args.json)
-    if not args.render:  # one CPU device per core for the batches, before JAX starts
-        import jax
-        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
     if args.render:
         data = json.loads(json_path.read_text())
     else:
+        import jax
+        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)  # before JAX starts
         data = measure(json_path, args.t_end, args.only_dx, args.resume, args.only_scheme,
                        args.only_courant, redo=args.redo)
         data = json.loads(json_path.read_text())

@@ -5,7 +5,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-
 import pytest
 
 from conftest import load_benchmark, simulate_config
