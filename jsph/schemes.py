@@ -44,7 +44,7 @@ class Scheme:
       walls: the wall-model class, built once per step factory with the Static
         (:mod:`jsph.physics.walls`).
       free_surface: ``(pairs, sigma, sigma0, beta, *, mode, width) -> FreeSurface``.
-      density_error: ``(sigma_star, sigma0, surface) -> [M]`` the relative density error
+      density_error: ``(sigma_star, sigma0, surface, beta) -> [M]`` the relative density error
         of the PPE source.
       pressure_gradient: ``(pairs, surface, *, pressure, density, mass, wall_jump,
         wall_sigma, sigma0, ghost_sums, moment) -> [M, 2]``, ``grad P / rho``.

@@ -235,7 +235,8 @@ def pressure_solve(state: PredictedState, predicted: Predicted, pressure_guess, 
     div_u = ppe.velocity_divergence(pairs, predicted.u_star, state.sigma, state.wall_velocity)
     source = ppe.source_term(
         static.source, div_u_star=div_u, dt=predicted.dt, relaxation_time=params.relaxation_time,
-        density_error=scheme.density_error(state.sigma, predicted.sigma0, state.surface))
+        density_error=scheme.density_error(state.sigma, predicted.sigma0, state.surface,
+                                           params.beta))
     density, wall_volume, wall_density = scheme.ppe_state(state, predicted)
     diagonal, wall_scale = _surface_condition(state, predicted, density, scheme)
     return ppe.solve(pairs, density=density, mass=predicted.mass, source=source,

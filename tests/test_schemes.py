@@ -98,6 +98,25 @@ def test_progress_bar_ends_at_the_end_time_without_warnings(capsys):
     assert "0.030/0.030 s" in err and "clamping" not in err
 
 
+def _tank_rate_after_one_step(stretch: float, overrides=()):
+    """The tank at rest with its depth scaled by ``1 + stretch``, one step from rest: the
+    interior's vertical expansion rate ``du_y/dy`` (1/s), ``Params`` and the step's dt."""
+    cfg = config.load(ROOT / "configs" / "hydrostatic.toml",
+                      [f"scene.dx={1.0 / 18!r}", "scene.wall_height=1.5", *overrides])
+    scene = scenes.build(cfg)
+    static, params, start = scene.static, scene.params, scene.particles
+    m = static.n_moving
+    position = start.position.at[:m, 1].multiply(1.0 + stretch)  # the bed is at y = 0
+    final, records, faults = jax.jit(rollout.unroll, static_argnums=(0, 3))(
+        static, start.replace(position=position), params, 1)
+    assert int(faults[0]) == 0
+    x, y = np.asarray(position[:m, 0]), np.asarray(position[:m, 1])
+    depth = float(np.max(y))
+    inner = (np.abs(x - 0.5) < 0.3) & (y > 0.25 * depth) & (y < 0.7 * depth)
+    slope = np.polyfit(y[inner], np.asarray(final.velocity[:m, 1])[inner], 1)[0]
+    return slope, params, float(records["dt"][0])
+
+
 @pytest.mark.parametrize("dt_max", [1.0e-4, 4.0e-4])
 def test_mixed_source_relaxes_a_density_error_in_tau_at_every_time_step(dt_max):
     """The tank at rest compressed by 1 % in depth: one step from rest leaves its interior
@@ -105,21 +124,24 @@ def test_mixed_source_relaxes_a_density_error_in_tau_at_every_time_step(dt_max):
     error in ``tau``, whatever the time step (docs/method.md, "Pressure Poisson equation").
     The density term's earlier weight ``1/tau^2`` gave a rate proportional to dt, about
     ``tau / dt`` times too slow (190 times at dt = 1e-4 s here, 50 times at 4e-4 s)."""
-    cfg = config.load(ROOT / "configs" / "hydrostatic.toml",
-                      [f"scene.dx={1.0 / 18!r}", "scene.wall_height=1.5",
-                       f"time.dt_max={dt_max!r}"])
-    scene = scenes.build(cfg)
-    static, params, start = scene.static, scene.params, scene.particles
-    m, eps = static.n_moving, 0.01
-    position = start.position.at[:m, 1].multiply(1.0 - eps)  # the bed is at y = 0
-    particles = start.replace(position=position)
-    final, records, faults = jax.jit(rollout.unroll, static_argnums=(0, 3))(
-        static, particles, params, 1)
-    assert int(faults[0]) == 0 and float(records["dt"][0]) == pytest.approx(dt_max, rel=1e-6)
-    x, y = np.asarray(position[:m, 0]), np.asarray(position[:m, 1])
-    depth = float(np.max(y))
-    inner = (np.abs(x - 0.5) < 0.3) & (y > 0.25 * depth) & (y < 0.7 * depth)
-    u_y = np.asarray(final.velocity[:m, 1])[inner]
-    slope = np.polyfit(y[inner], u_y, 1)[0]  # du_y/dy: the expansion rate, 1/s
+    eps = 0.01
+    slope, params, dt = _tank_rate_after_one_step(-eps, [f"time.dt_max={dt_max!r}"])
+    assert dt == pytest.approx(dt_max, rel=1e-6)
     expected = (1.0 / (1.0 - eps) - 1.0) / float(params.relaxation_time)
+    assert slope == pytest.approx(expected, rel=0.2)
+
+
+@pytest.mark.parametrize("beta", [0.99, 0.95])
+def test_mixed_source_relaxes_an_expansion_at_most_by_one_minus_beta(beta):
+    """The tank at rest stretched by 3 % in depth (``sigma*/sigma0 = 1/1.03``, a deficit of
+    2.9 %, every interior support still closed): scheme ``"jsph"`` reads at most ``1 - beta``
+    of an interior deficit as expansion, so the interior contracts at ``-min(0.029, 1 -
+    beta) / tau``: at the 1 % cap for beta = 0.99, the whole deficit for beta = 0.95. The
+    uncapped term pulled sparse, aerated patches together by suction as fast as
+    ``0.27 / tau``, an energy spike in the long run (docs/method.md, "Pressure at the free
+    surface")."""
+    stretch = 0.03
+    slope, params, _ = _tank_rate_after_one_step(stretch, [f"physics.beta={beta!r}"])
+    deficit = 1.0 - 1.0 / (1.0 + stretch)
+    expected = -min(deficit, 1.0 - beta) / float(params.relaxation_time)
     assert slope == pytest.approx(expected, rel=0.2)

@@ -181,28 +181,24 @@ def test_long_run_completes_ten_seconds(long_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="9.42e-3 E0 above the running minimum at t = 1.68 s "
-                   "since the density term relaxes in tau (18531ab): a one-step spike of the "
-                   "kinetic energy, gone the step after; 1.55e-4 E0 before it (whose relaxation "
-                   "took tau^2/dt); 4.2e-4 / 1.7e-4 E0 at 4 / 10 times the default tau, which "
-                   "let pairs close to 0.12 dx at Courant 0.05; docs/stability.md")
+@pytest.mark.xfail(strict=True, reason="1.42e-3 E0 above the running minimum at t = 0.28 s, "
+                   "the first impact (1.14e-3 E0 at 0.16 s without shifting), since the density "
+                   "term relaxes in tau (18531ab); 1.55e-4 E0 before it (whose relaxation took "
+                   "tau^2/dt); the one-step spike of 9.42e-3 E0 at t = 1.68 s is gone since a "
+                   "deficit counts up to 1 - beta; docs/stability.md")
 def test_long_run_injects_no_energy(long_run):
     assert long_run["energy_rise_max"] <= 1e-3
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the volume error after 1 s is 1.05 %, at the "
-                   "transient of the plunging wave near t = 1 s (1.71 % before the density "
-                   "term relaxed in tau, 18531ab; 1.49 % before the surface particles shifted, "
-                   "1.01 % with P = 0 on them; docs/stability.md)")
+@pytest.mark.xfail(strict=True, reason="the volume error after 1 s is 1.33 %, at the "
+                   "transient of the plunging wave near t = 1 s, an aerated patch whose deficit "
+                   "relaxes at most at (1 - beta)/tau (1.05 % with the full deficit, 1.71 % "
+                   "before the density term relaxed in tau, 18531ab; docs/stability.md)")
 def test_long_run_volume_within_one_percent_after_one_second(long_run):
     assert long_run["volume_error_after_1s"] <= 0.01
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the closest pair is 0.39 dx, at t = 2.85 s, y = 0.040 m "
-                   "(0.22 dx in the run-up before the density term relaxed in tau, 18531ab; "
-                   "0.11 dx at 9.7 s before the surface particles shifted along the surface; "
-                   "docs/stability.md)")
 def test_long_run_has_no_clustering(long_run):
     assert long_run["closest_pair_min"] >= 0.4

@@ -37,8 +37,9 @@ own rest state (phase-blind number density):
 Near the free surface (the P = 0 rows and their neighbours, whose kernel support the
 surface cuts) ``sigma*`` is low by truncation -- about 2 % one row in on the lattice --
 not by expansion, so scheme ``"jsph"`` takes the density error there as compression only,
-``min(sigma0 - sigma*, 0)`` (:func:`density_error_near_surface`; docs/method.md, "Pressure
-at the free surface"). Read as expansion, that deficit is a sink ``0.02 / (tau dt)`` under
+``min(sigma0 - sigma*, 0)``, and elsewhere counts a deficit only up to ``1 - beta``, the one
+the free-surface detector allows a particle it calls interior (:func:`density_error_near_surface`;
+docs/method.md, "Pressure at the free surface"). Read as expansion, that deficit is a sink ``0.02 / (tau dt)`` under
 every free surface: with tau proportional to dx it offsets the pressure under the
 dam-break column at every dx, pulls the upper face inward at the start, and grows relative
 to the near-surface pressures (proportional to dx) as dx shrinks.
@@ -126,18 +127,22 @@ def velocity_divergence(pairs: Pairs, velocity, sigma, wall_velocity):
     return -(pairs.sum_moving(moving) + pairs.sum_wall(wall))
 
 
-def density_error(sigma_star, sigma0, surface=None):
+def density_error(sigma_star, sigma0, surface=None, beta=None):
     """Relative density error ``(sigma0 - sigma*_a) / sigma0`` [M] (scheme ``"seed"``)."""
     return (sigma0 - sigma_star) / sigma0
 
 
-def density_error_near_surface(sigma_star, sigma0, surface):
+def density_error_near_surface(sigma_star, sigma0, surface, beta):
     """Scheme ``"jsph"``: :func:`density_error`, but compression only
     (``min(sigma0 - sigma*, 0) / sigma0``) on the rows whose support the free surface cuts
     (``surface.cut_support``, :class:`~jsph.physics.surface.FreeSurface`): there ``sigma*``
-    is low by truncation, not by expansion (module docstring)."""
+    is low by truncation, not by expansion (module docstring); on the other rows a deficit
+    counts up to ``1 - beta``: beyond it the particle is sparse enough to be a surface, and is
+    interior only because its support is closed (an aerated patch), where relaxing the full
+    deficit in ``tau`` is a suction that injects energy (docs/method.md, "Pressure at the
+    free surface")."""
     error = density_error(sigma_star, sigma0)
-    return jnp.where(surface.cut_support, jnp.minimum(error, 0.0), error)
+    return jnp.where(surface.cut_support, jnp.minimum(error, 0.0), jnp.minimum(error, 1.0 - beta))
 
 
 def source_term(kind: str, *, div_u_star, density_error, dt, relaxation_time):
