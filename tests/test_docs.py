@@ -21,7 +21,7 @@ USER_DOCS = [README, *DOCS]
 #: the files whose citations must resolve: documentation, package, configs, scripts, notebooks
 SOURCES = sorted([README, *DOCS, *(ROOT / "jsph").rglob("*.py"), *(ROOT / "configs").glob("*.toml"),
                   *(ROOT / "benchmarks").glob("*.py"), *(ROOT / "notebooks").glob("*.ipynb")])
-MAX_README_LINES = 340  # raised from 290 with calibration, its 12 config rows and the notebooks; 340 -> 352 with the stability map; 340 with the output-file table in docs/output.md
+MAX_README_LINES = 300  # 290 at first; 340 with calibration, the stability map and the notebooks; 300 since the API details moved to docs/api.md
 SECTIONS = ("scene", "physics", "time", "solver", "sediment", "output")
 #: ``sediment.png`` is a file, not a key
 FILE_SUFFIXES = {"png", "json", "npz", "toml", "vtk", "md", "csv", "py", "ipynb"}
