@@ -38,11 +38,12 @@ Near the free surface (the P = 0 rows and their neighbours, whose kernel support
 surface cuts) ``sigma*`` is low by truncation -- about 2 % one row in on the lattice --
 not by expansion, so scheme ``"jsph"`` takes the density error there as compression only,
 ``min(sigma0 - sigma*, 0)``, and elsewhere counts a deficit only up to ``1 - beta``, the one
-the free-surface detector allows a particle it calls interior (:func:`density_error_near_surface`;
-docs/method.md, "Pressure at the free surface"). Read as expansion, that deficit is a sink ``0.02 / (tau dt)`` under
-every free surface: with tau proportional to dx it offsets the pressure under the
-dam-break column at every dx, pulls the upper face inward at the start, and grows relative
-to the near-surface pressures (proportional to dx) as dx shrinks.
+the free-surface detector allows a particle it calls interior (jsph's own bound, no paper's;
+:func:`density_error_near_surface`; docs/method.md, "Pressure at the free surface"). Read as
+expansion, the truncation deficit is a sink ``0.02 / (tau dt)`` under every free surface:
+with tau proportional to dx it offsets the pressure under the dam-break column at every dx,
+pulls the upper face inward at the start, and grows relative to the near-surface pressures
+(proportional to dx) as dx shrinks.
 """
 from __future__ import annotations
 
