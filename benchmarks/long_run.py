@@ -10,8 +10,10 @@ targets of the stability issue (:data:`TARGETS`):
 * energy injection: the total energy E = kinetic + potential (over the bed) never rises above
   its running minimum by more than 1e-3 E0 (``energy_rise_max``, with its time);
 * volume: |V/V0 - 1| within 1 % after the first second (``volume_error_after_1s``);
-* clustering: the closest pair of water particles, per frame, >= 0.4 dx (``closest_pair``,
-  with the time and height of the worst pair);
+* clustering: the closest pair of water particles, every step, >= 0.4 dx (``closest_pair_min``
+  from the rollout's per-step ``closest_pair`` series, with its time, and the time the run
+  spends below the target), and per frame (``closest_pair_frames_min``, with the height of
+  the worst frame's pair);
 * the sloshing that remains: the energy above still water ``E - E_rest`` (``E_rest`` the
   potential energy of the same water at rest as a flat layer, measured on the start lattice
   laid flat) as a fraction of the released energy ``E0 - E_rest`` at 2, 5 and 10 s, its decay
@@ -57,6 +59,14 @@ def closest_pairs(positions: np.ndarray, dx: float) -> tuple[np.ndarray, np.ndar
         dmin.append(d[k] / dx)
         height.append(0.5 * (r[iu[0][k], 1] + r[iu[1][k], 1]))
     return np.asarray(dmin), np.asarray(height)
+
+
+def block_min(t: np.ndarray, values: np.ndarray, bins: int = 2000) -> dict:
+    """A per-step series cut to at most ``bins`` points for the figure, keeping each bin's
+    smallest value (so no dip is lost): ``{"step_t", "closest_pair_steps"}``."""
+    edges = np.linspace(0, len(t), min(bins, len(t)) + 1).astype(int)
+    keep = [lo + int(np.argmin(values[lo:hi])) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
+    return dict(step_t=t[keep], closest_pair_steps=values[keep])
 
 
 def close_pairs(position: np.ndarray, pressure: np.ndarray, dx: float, below=0.3) -> dict:
@@ -142,6 +152,10 @@ def measure(t_end: float, overrides: list[str]) -> dict:
     fit = (t >= FIT_FROM) & (e - e_rest > 0)
     rate = float(-np.polyfit(t[fit], np.log(e[fit] - e_rest), 1)[0]) if fit.sum() > 10 else None
     worst = int(np.argmin(dmin))
+    cp = np.asarray(s["closest_pair"], float)
+    k_cp = int(np.argmin(cp))
+    below = cp < TARGETS["closest_pair_min"]
+    dt_steps = np.asarray(s["dt"], float)
     pressures = np.asarray(frames["pressure"][:, :st.n_moving], float)
     positions = np.asarray(frames["position"][:, :st.n_moving], float)
     stride = max(1, len(t) // 2000)
@@ -153,7 +167,10 @@ def measure(t_end: float, overrides: list[str]) -> dict:
         energy_rise_max=float(rise[k_rise] / e0), energy_rise_time_s=float(t[k_rise]),
         volume_error_after_1s=float(np.max(np.abs(vol[late]))) if late.any() else None,
         volume_error_max=float(np.max(np.abs(vol))),
-        closest_pair_min=float(dmin[worst]), closest_pair_time_s=float(ft[worst]),
+        closest_pair_min=float(cp[k_cp]), closest_pair_time_s=float(t[k_cp]),
+        closest_pair_steps_below=int(np.sum(below)),
+        closest_pair_time_below_s=float(np.sum(dt_steps[below])),
+        closest_pair_frames_min=float(dmin[worst]), closest_pair_frames_time_s=float(ft[worst]),
         closest_pair_height_m=float(height[worst]),
         closest_pair_at={f"{tr:g}": float(np.interp(tr, ft, dmin)) for tr in (1, 2, 3, 5, 9, 10)
                          if tr <= ft[-1]},
@@ -164,7 +181,7 @@ def measure(t_end: float, overrides: list[str]) -> dict:
         close_pairs_end=close_pairs(positions[-1], pressures[-1], st.dx),
         attribution=energy_attribution(ATTRIBUTION_T_END, overrides),
         curves=dict(t=t[::stride], energy_above_rest=above[::stride], volume=vol[::stride],
-                    frame_t=ft, closest_pair=dmin))
+                    frame_t=ft, closest_pair=dmin, **block_min(t, cp)))
 
 
 def verdicts(r: dict) -> dict:
@@ -195,11 +212,16 @@ def block(r: dict) -> str:
              f"| volume error after 1 s | {_pct(r['volume_error_after_1s'])} | <= "
              f"{TARGETS['volume_error_after_1s']:.0%} | "
              f"{'yes' if v['volume_error_after_1s'][2] else 'no'} |",
-             f"| closest pair (dx) | {r['closest_pair_min']:.2f} at t = "
-             f"{r['closest_pair_time_s']:.2f} s, y = {r['closest_pair_height_m']:.3f} m | >= "
+             f"| closest pair, every step (dx) | {r['closest_pair_min']:.2f} at t = "
+             f"{r['closest_pair_time_s']:.2f} s | >= "
              f"{TARGETS['closest_pair_min']:g} | {'yes' if v['closest_pair_min'][2] else 'no'} |",
-             "", "Closest pair (dx) at " + ", ".join(
-                 f"{k} s: {x:.2f}" for k, x in r["closest_pair_at"].items()) + ".", "",
+             "", f"The closest pair is below {TARGETS['closest_pair_min']:g} dx in "
+             f"{r['closest_pair_steps_below']} of {r['steps']} steps "
+             f"({r['closest_pair_time_below_s']:.3f} s in all). At the frames (every 0.05 s) "
+             f"it is at least {r['closest_pair_frames_min']:.2f} dx (t = "
+             f"{r['closest_pair_frames_time_s']:.2f} s, y = {r['closest_pair_height_m']:.3f} m); "
+             "at " + ", ".join(f"{k} s: {x:.2f}" for k, x in r["closest_pair_at"].items())
+             + ".", "",
              "Energy above still water, as a fraction of the released energy: " + ", ".join(
                  f"{k} s: {x:.2%}" for k, x in r["sloshing_fraction"].items()) + "."]
     if r["sloshing_decay_rate"] is not None:
@@ -236,11 +258,13 @@ def diagnosis(r: dict) -> str:
         energy += ("The run with shifting rises less; what makes the rise without it is not "
                    "attributed here.")
     if w["n"] == 0:
-        cluster = (f"* Clustering: no frame has a pair closer than 0.3 dx; the closest pair, "
-                   f"{r['closest_pair_min']:.2f} dx, is at t = {r['closest_pair_time_s']:.2f} s, "
-                   f"y = {r['closest_pair_height_m']:.3f} m.")
+        cluster = (f"* Clustering: no frame has a pair closer than 0.3 dx; the closest pair of "
+                   f"the frames, {r['closest_pair_frames_min']:.2f} dx, is at t = "
+                   f"{r['closest_pair_frames_time_s']:.2f} s, y = "
+                   f"{r['closest_pair_height_m']:.3f} m.")
     else:
-        cluster = (f"* Clustering: at the closest frame (t = {r['closest_pair_time_s']:.2f} s) "
+        cluster = (f"* Clustering: at the closest frame (t = "
+                   f"{r['closest_pair_frames_time_s']:.2f} s) "
                    f"{w['n']} pairs are closer than 0.3 dx, {w['both_at_zero_pressure']} of them "
                    f"two particles at P = 0 and {w['horizontal']} along the horizontal, at "
                    f"heights {min(w['heights_m']):.3f}-{max(w['heights_m']):.3f} m; at t = "
@@ -267,7 +291,11 @@ def figure(r: dict, path: Path):
     ax[0].legend(fontsize=7)
     ax[1].plot(t, 100 * np.asarray(c["volume"], float), lw=0.8)
     ax[1].set(xlabel="t (s)", ylabel="V/V0 - 1 (%)")
-    ax[2].plot(c["frame_t"], c["closest_pair"], lw=0.8)
+    if "step_t" in c:
+        ax[2].plot(c["step_t"], c["closest_pair_steps"], lw=0.6, color="0.6",
+                   label="every step (min per bin)")
+    ax[2].plot(c["frame_t"], c["closest_pair"], lw=0.8, label="frames, every 0.05 s")
+    ax[2].legend(fontsize=7)
     ax[2].axhline(TARGETS["closest_pair_min"], color="k", ls=":", lw=0.8)
     ax[2].set(xlabel="t (s)", ylabel="closest pair (dx)")
     fig.suptitle(f"dam break to {r['t_end']:g} s", fontsize=9)

@@ -30,6 +30,13 @@ detail and the PySPH runs) and the block
 ``stability-runs`` of docs/stability.md. ``--render`` redraws the figures and the blocks from
 the JSON. ``--only-dx``, ``--only-scheme`` and ``--only-courant`` run a part of the plan (the
 rest is listed as planned and not run); each batch records the commit it measured.
+
+``--peers`` runs PySPH 1.0b2's incompressible schemes (SISPH, IISPH: :data:`PEER_SCHEMES`) over
+the dx x Courant slice instead, on the same scene as water (PySPH has no sediment here), each
+stepped by jsph's own time-step rule at the slice's Courant number (its environment:
+``benchmarks/peers/setup.sh``), into ``docs/stability_peers.json``; ``--render`` then adds
+``docs/stability_peers.png`` (the slice for jsph, seed and the peers side by side) and a
+line per peer scheme in docs/stability.md.
 """
 from __future__ import annotations
 
@@ -38,6 +45,7 @@ import itertools
 import json
 import os
 import sys
+import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -185,6 +193,97 @@ def measure(json_path: Path, t_end: float, only_dx, resume: bool, only_scheme=No
     return out
 
 
+# ------------------------------------------------------------------------------ PySPH
+
+#: PySPH's incompressible schemes on the dx x Courant slice, each stepped by jsph's time-step
+#: rule at the slice's Courant number (benchmarks/peers/pysph_dam_break.py ``--courant``); WCSPH
+#: is not on it: its step is set by its sound speed, not by the flow
+PEER_SCHEMES = ("sisph", "iisph")
+PEER_JSON = ROOT / "docs" / "stability_peers.json"
+#: words of a peer run's stop (pysph_dam_break.py's status) -> the bit of jsph's fault word
+PEER_FAULTS = (("nan", 4), ("left the domain", 2), ("time step collapsed", 32))
+
+
+def peer_plan() -> list[dict]:
+    """The PySPH runs of the slice: each of :data:`PEER_SCHEMES` at every dx and Courant
+    (coarsest dx first, as the map's batches; at each dx the largest Courant number, the
+    cheapest run, first)."""
+    return [dict(scheme=s, dx=dx, courant=c) for dx in sorted(AXES["dx"], reverse=True)
+            for c in sorted(AXES["courant"], reverse=True) for s in PEER_SCHEMES]
+
+
+def _peer_key(r) -> tuple:
+    return (r["scheme"], r["dx"], r["courant"])
+
+
+def peer_record(run: dict, result: dict, t_end: float) -> dict:
+    """The slice's entry for one PySPH run (``result``: pysph_dam_break.py's JSON)."""
+    status = result["status"]
+    fault = 0 if status == "completed" else next(
+        (bit for word, bit in PEER_FAULTS if word in status.lower()), 0)
+    return dict(scheme=run["scheme"], name=result["name"], dx=run["dx"], courant=run["courant"],
+                status=status, fault=fault, t_reached=float(result["t_reached"]),
+                completed=status == "completed" and result["t_reached"] >= t_end - 1e-6,
+                steps=result["steps"], n_fluid=result["n_fluid"], dt_rule=result["dt_rule"],
+                dt_range=result["dt_range"], wall_s=result["wall_s"],
+                pressure_iterations_mean=result["pressure_iterations_mean"])
+
+
+def _run_peers_module():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "run_peers", ROOT / "benchmarks" / "peers" / "run_peers.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def measure_peers(json_path: Path, t_end: float, resume: bool, only_dx=None) -> dict:
+    """Run the slice's PySPH runs (:func:`peer_plan`) not in ``json_path`` yet (``resume``),
+    one process each, on the map's scene (water only: PySPH reads the toml's geometry and
+    physics, not its sediment), compiled modules shared between runs (cold compile is not
+    timed here); writes ``json_path`` after every run."""
+    from jsph.io import _jsonable
+    peers = _run_peers_module()
+    peers.ensure_env()
+    old = json.loads(json_path.read_text()) if resume and json_path.exists() else {}
+    done = {_peer_key(r): r for r in old.get("runs", [])} if old.get("t_end") == t_end else {}
+    out = dict(config=str(CONFIG.relative_to(ROOT)), t_end=t_end, schemes=PEER_SCHEMES,
+               revision=_revision(), runs=list(done.values()))
+    todo = [r for r in peer_plan() if _peer_key(r) not in done
+            and (not only_dx or r["dx"] in only_dx)]
+    with tempfile.TemporaryDirectory(prefix="pysph_cache_") as cache:
+        for i, run in enumerate(todo):
+            print(f"[{i + 1}/{len(todo)}] PySPH {run['scheme']} dx={run['dx']} "
+                  f"courant={run['courant']}", flush=True)
+            result = peers.run_once(run["scheme"], t_end, run["dx"], config=CONFIG,
+                                    courant=run["courant"], cache_dir=cache)
+            out["runs"].append(peer_record(run, result, t_end))
+            print(f"    {result['status']} (t = {result['t_reached']:.3f} s, "
+                  f"{result['wall_s']:.0f} s)", flush=True)
+            json_path.write_text(json.dumps(_jsonable(out), indent=1) + "\n")
+    return out
+
+
+def peer_lines(peers: dict) -> list[str]:
+    """docs/stability.md: per PySPH scheme, how many slice runs completed, how the others
+    stopped."""
+    lines = []
+    for scheme in PEER_SCHEMES:
+        rs = [r for r in peers["runs"] if r["scheme"] == scheme]
+        if not rs:
+            continue
+        bad = [r for r in rs if not r["completed"]]
+        line = (f"- {rs[0]['name']} on the dx x Courant slice (jsph's time-step rule, water): "
+                f"{sum(r['completed'] for r in rs)} of {len(rs)} completed")
+        if bad:
+            line += "; " + ", ".join(
+                f"dx = {r['dx']:g}, Courant {_fmt(r['courant'])}: {r['status']}"
+                for r in sorted(bad, key=lambda r: (-r["dx"], r["courant"])))
+        lines.append(line + ".")
+    return lines
+
+
 # ------------------------------------------------------------------------------ summary
 
 def _in_region(p: dict) -> bool:
@@ -298,11 +397,12 @@ def readme_block(data: dict, detail: bool = False) -> str:
             seed_line += ": " + ", ".join(f"{v} x {k}" for k, v in seed["statuses"].items()
                                           if k != "completed")
     lines += [jsph, seed_line + "."]
+    if detail and PEER_JSON.exists():
+        lines += peer_lines(json.loads(PEER_JSON.read_text()))
     peers = _peers() if detail else []
     if peers:
         lines.append("- PySPH 1.0b2 on the water dam break, each scheme with its own time-step rule "
-                     "(`docs/speed_accuracy.json`, `benchmarks/peers/run_peers.py`; not yet over "
-                     "the dx x Courant slice): " + "; ".join(
+                     "(`docs/speed_accuracy.json`, `benchmarks/peers/run_peers.py`): " + "; ".join(
                          f"{p['scheme'].upper()} at dx = {p['dx']:g} m, {p['dt_rule']}: "
                          f"{p['status']}" + (f" to {p['t_end']:g} s" if p["status"] == "completed"
                                             else "") for p in peers) + ".")
@@ -371,6 +471,9 @@ def render(data: dict, out_dir: Path, readme: Path, doc: Path):
     coarse = [(x, y) for x, y in itertools.combinations(PARAMS, 2)]
     plotting.stability_figure(data, coarse, out_dir / "stability_map_coarse.png",
                               fixed_dx=COARSE_DX, title=f"coarse map, dx = {COARSE_DX:g} m")
+    if PEER_JSON.exists():
+        plotting.stability_slice_figure(data, json.loads(PEER_JSON.read_text()),
+                                        out_dir / "stability_peers.png")
     write_marker_block(readme, "stability-map", readme_block(data))
     write_marker_block(doc, "stability-map", readme_block(data, detail=True))
     write_marker_block(doc, "stability-runs", runs_table(data) + "\n\n" + region_table(data))
@@ -389,9 +492,15 @@ def main(argv=None):
     ap.add_argument("--redo", action="store_true",
                     help="with --resume: run the selected runs again (after a change to the step)")
     ap.add_argument("--render", action="store_true", help="redraw from --json, run nothing")
+    ap.add_argument("--peers", action="store_true",
+                    help=f"run PySPH's schemes over the dx x Courant slice instead (into "
+                         f"{PEER_JSON.relative_to(ROOT)}; --resume, --only-dx apply)")
     args = ap.parse_args(argv)
     json_path = Path(args.json)
-    if args.render:
+    if args.peers:
+        measure_peers(PEER_JSON, args.t_end, args.resume, args.only_dx)
+        data = json.loads(json_path.read_text())
+    elif args.render:
         data = json.loads(json_path.read_text())
     else:
         import jax

@@ -14,6 +14,9 @@ Definitions:
 * **volume** [m^2]: ``N / <sigma>`` with ``<sigma>`` the mean number density of the
   particles with a complete kernel support: geometrically interior and not within a kernel
   support of a free-surface particle (surface truncation is not counted as expansion).
+* **closest pair** [dx]: the smallest distance between two moving particles at the end of the
+  step (after shifting), over the step's neighbour list (every pair closer than the cutoff less
+  the step's displacements is in it), in units of dx: clustering, per step.
 * **energy** [J per unit depth]: kinetic ``sum m |u|^2 / 2`` + potential ``sum m g y``.
 * **density error** (computed in the step): ``max |sigma*_a / sigma0 - 1|`` over the
   same complete-support particles (geometrically interior,
@@ -72,6 +75,18 @@ def spray_fraction(pairs: Pairs, kind, dx):
     close = pairs.moving & (pairs.r < SPRAY_RADIUS * dx) & fluid[pairs.b]
     spray = fluid & (jnp.sum(close, axis=1) < SPRAY_MIN_NEIGHBORS)
     return jnp.sum(spray) / jnp.maximum(jnp.sum(fluid), 1)
+
+
+def closest_pair(position, idx, dx):
+    """Smallest distance between two moving particles, in dx, [] (see module docstring).
+
+    ``position`` [N, 2] at the end of the step, ``idx`` [M, K] the step's neighbour indices
+    (pad N; moving particles first, so ``b < M`` is moving)."""
+    m = idx.shape[0]
+    moving = idx < m
+    r_ab = position[:m, None, :] - position[jnp.where(moving, idx, 0)]
+    d2 = jnp.where(moving, jnp.sum(r_ab * r_ab, axis=-1), jnp.inf)
+    return jnp.sqrt(jnp.min(d2)) / dx
 
 
 def energy(position, velocity, mass, kind, gravity):

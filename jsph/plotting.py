@@ -298,7 +298,7 @@ def calibration_figure(report: dict, path):
 STABILITY_CATEGORIES = (("completed", "#4caf50", 0), ("NaN/Inf", "#d32f2f", 4),
                         ("left the domain", "#f57c00", 2), ("CG cap", "#7b1fa2", 8),
                         ("skin", "#1976d2", 16), ("dt collapse", "#fbc02d", 32),
-                        ("list overflow", "#795548", 1 | 128))
+                        ("list overflow", "#795548", 1 | 128), ("other stop", "#9e9e9e", 0))
 
 
 def _stability_category(run: dict) -> int:
@@ -310,17 +310,45 @@ def _stability_category(run: dict) -> int:
     return len(STABILITY_CATEGORIES) - 1
 
 
+def _stability_panel(ax, cells, xs, ys, labels, default, title):
+    """One panel of the map: ``cells`` ``[(x value, y value, run)]`` coloured by status, failed
+    cells labelled with the time the run stopped; ``default`` (x, y) boxed, or None."""
+    from matplotlib.colors import ListedColormap
+    cmap = ListedColormap([c for _, c, _ in STABILITY_CATEGORIES])
+    grid = np.full((len(ys), len(xs)), np.nan)
+    for vx, vy, run in cells:
+        i, j = ys.index(vy), xs.index(vx)
+        grid[i, j] = _stability_category(run)
+        if not run["completed"]:
+            ax.text(j, i, f"{run['t_reached']:.2g}", ha="center", va="center", fontsize=7)
+    ax.imshow(grid, cmap=cmap, vmin=-0.5, vmax=len(STABILITY_CATEGORIES) - 0.5,
+              origin="lower", aspect="auto")
+    ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=7)
+    ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=7)
+    ax.set_xlabel(labels[0], fontsize=8)
+    ax.set_ylabel(labels[1], fontsize=8)
+    if default is not None:
+        ax.plot(xs.index(default[0]), ys.index(default[1]), marker="s", mfc="none", mec="k",
+                ms=14)
+    ax.set_title(title, fontsize=8)
+
+
+def _stability_legend(fig, title):
+    from matplotlib.patches import Patch
+    fig.legend(handles=[Patch(color=c, label=n) for n, c, _ in STABILITY_CATEGORIES],
+               loc="outside lower center", ncol=4, fontsize=7)
+    if title:
+        fig.suptitle(title + " (cell text: time of the fault, s; box: the default)", fontsize=9)
+
+
 def stability_figure(data: dict, planes, path, *, fixed_dx=None, title=None):
     """The stability map (``benchmarks/stability.py``): one panel per scheme and plane
     ``(x, y)`` of ``data["axes"]``, each cell one run (the other parameters at
     ``data["default"]``, dx at ``fixed_dx`` or the default unless it is an axis), coloured by
     its status, failed cells labelled with the time the run stopped (s); blank: no run."""
     plt = _plt()
-    from matplotlib.colors import ListedColormap
-    from matplotlib.patches import Patch
     axes_values, default = data["axes"], data["default"]
     schemes = sorted({r["scheme"] for r in data["runs"]}, key=lambda s: s != "jsph")
-    cmap = ListedColormap([c for _, c, _ in STABILITY_CATEGORIES])
     fig, axes = plt.subplots(len(schemes), len(planes), squeeze=False, constrained_layout=True,
                              figsize=(3.1 * len(planes), 2.9 * len(schemes) + 0.6))
 
@@ -329,34 +357,43 @@ def stability_figure(data: dict, planes, path, *, fixed_dx=None, title=None):
 
     for row, scheme in enumerate(schemes):
         for col, (x, y) in enumerate(planes):
-            ax = axes[row, col]
-            xs, ys = axes_values[x], axes_values[y]
-            grid = np.full((len(ys), len(xs)), np.nan)
-            dx = fixed_dx if fixed_dx is not None else default["dx"]
             fixed = {k: v for k, v in default.items() if k not in (x, y)}
             if "dx" not in (x, y):
-                fixed["dx"] = dx
-            for r in data["runs"]:
-                if r["scheme"] != scheme or any(
-                        not np.isclose(value(r, k), v) for k, v in fixed.items()):
-                    continue
-                i, j = ys.index(value(r, y)), xs.index(value(r, x))
-                grid[i, j] = _stability_category(r)
-                if not r["completed"]:
-                    ax.text(j, i, f"{r['t_reached']:.2g}", ha="center", va="center", fontsize=7)
-            ax.imshow(grid, cmap=cmap, vmin=-0.5, vmax=len(STABILITY_CATEGORIES) - 0.5,
-                      origin="lower", aspect="auto")
-            ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=7)
-            ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=7)
-            ax.set_xlabel(x, fontsize=8)
-            ax.set_ylabel(y, fontsize=8)
-            j0, i0 = xs.index(default[x]), ys.index(default[y])
-            ax.plot(j0, i0, marker="s", mfc="none", mec="k", ms=14)
-            ax.set_title(f"{scheme}: {y} x {x}", fontsize=8)
-    fig.legend(handles=[Patch(color=c, label=n) for n, c, _ in STABILITY_CATEGORIES],
-               loc="outside lower center", ncol=len(STABILITY_CATEGORIES), fontsize=7)
-    if title:
-        fig.suptitle(title + " (cell text: time of the fault, s; box: the default)", fontsize=9)
+                fixed["dx"] = fixed_dx if fixed_dx is not None else default["dx"]
+            cells = [(value(r, x), value(r, y), r) for r in data["runs"]
+                     if r["scheme"] == scheme
+                     and all(np.isclose(value(r, k), v) for k, v in fixed.items())]
+            _stability_panel(axes[row, col], cells, axes_values[x], axes_values[y], (x, y),
+                             (default[x], default[y]), f"{scheme}: {y} x {x}")
+    _stability_legend(fig, title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def stability_slice_figure(data: dict, peers: dict, path):
+    """The map's dx x Courant slice for jsph's schemes (``data``, the sediment dam break at
+    the default c, beta, kappa) beside PySPH's (``peers``, benchmarks/stability.py
+    ``--peers``: water, jsph's time-step rule), one panel each."""
+    plt = _plt()
+    axes_values, default = data["axes"], data["default"]
+    xs, ys = axes_values["dx"], axes_values["courant"]
+    fixed = {k: v for k, v in default.items() if k not in ("dx", "courant")}
+    panels = []
+    for scheme in sorted({r["scheme"] for r in data["runs"]}, key=lambda s: s != "jsph"):
+        cells = [(r["dx"], r["params"]["courant"], r) for r in data["runs"]
+                 if r["scheme"] == scheme
+                 and all(np.isclose(r["params"][k], v) for k, v in fixed.items())]
+        panels.append((f"jsph, scheme {scheme} (c = {default['c']:g})", cells))
+    for scheme in dict.fromkeys(r["scheme"] for r in peers["runs"]):
+        rs = [r for r in peers["runs"] if r["scheme"] == scheme]
+        panels.append((f"{rs[0]['name']} (water)", [(r["dx"], r["courant"], r) for r in rs]))
+    fig, axes = plt.subplots(1, len(panels), squeeze=False, constrained_layout=True,
+                             figsize=(3.1 * len(panels), 3.5))
+    for ax, (title, cells) in zip(axes[0], panels):
+        _stability_panel(ax, cells, xs, ys, ("dx (m)", "Courant"),
+                         (default["dx"], default["courant"]), title)
+    _stability_legend(fig, f"dx x Courant to t = {data['t_end']:g} s")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)

@@ -102,6 +102,8 @@ def make_advance(static: Static):
             volume=diagnostics.volume(info.interior_number_density, m),
             density_error=info.density_error,
             spray_fraction=diagnostics.spray_fraction(info.end_pairs, new.kind, static.dx),
+            closest_pair=diagnostics.closest_pair(lax.stop_gradient(new.position), nbrs.idx,
+                                                  static.dx),
             max_speed=info.max_speed, max_displacement=info.max_displacement,
             max_pressure=info.max_pressure,
             min_pressure=info.min_pressure, max_neighbors=jnp.max(nbrs.count),

@@ -142,6 +142,23 @@ def test_clustered_set(dtype):
     assert_matches_brute_force(nl, pos, n_rows, cutoff)
 
 
+def test_closest_pair_diagnostic_is_the_brute_force_one_over_moving_particles(dtype):
+    """jsph.diagnostics.closest_pair (the rollout's per-step clustering series) reads the
+    neighbour list: it equals the brute-force smallest distance between two moving particles,
+    and a wall particle closer than any of them is not counted."""
+    from jsph import diagnostics
+    pos = uniform_set()
+    n_rows, cutoff, dx = 600, 0.06, 0.01
+    pos[3] = pos[7] + [0.0007, 0.0]          # two moving particles 0.07 dx apart
+    pos[650] = pos[20] + [0.0001, 0.0]        # a "wall" particle closer still
+    pos = np.asarray(jnp.asarray(pos, dtype), np.float64)
+    nl, *_ = build_case(pos, n_rows, cutoff, dtype)
+    got = float(diagnostics.closest_pair(jnp.asarray(pos, dtype), nl.idx, dx))
+    moving = pos[:n_rows]
+    d = np.linalg.norm(moving[:, None] - moving[None], axis=-1)[np.triu_indices(n_rows, 1)]
+    assert got == pytest.approx(d.min() / dx, rel=1e-4) and got == pytest.approx(0.07, rel=1e-2)
+
+
 def test_query_points_list_the_particles_near_them(dtype):
     """``queries``: rows that are points, not particles (the side-wall images). Each row is
     the brute-force set of particles within the cutoff of its point; only the particles

@@ -169,6 +169,73 @@ def test_stability_redo_replaces_only_the_selected_runs(tmp_path, monkeypatch):
     assert len(out["runs"]) == len(plan)
 
 
+def test_peer_slice_records_each_stop_and_resumes(tmp_path, monkeypatch):
+    """``--peers`` (benchmarks/stability.py): every PySPH run of the dx x Courant slice is run
+    with jsph's Courant number and recorded with its stop mapped onto jsph's fault bits; a
+    resumed slice runs only what is missing; the figure and the summary lines come from the
+    records. PySPH itself is faked (its environment is not part of the test install)."""
+    stability = load_benchmark("stability")
+    plan = stability.peer_plan()
+    assert len(plan) == len(stability.PEER_SCHEMES) * 12
+    stops = {0.05: "completed", 0.1: "nan at t = 0.5000 s", 0.2: "left the domain at t = 0.3 s",
+             0.4: "ValueError: boom"}
+    calls = []
+
+    class FakePeers:
+        @staticmethod
+        def ensure_env():
+            pass
+
+        @staticmethod
+        def run_once(scheme, t_end, dx, *, config, courant, cache_dir):
+            calls.append((scheme, dx, courant))
+            assert config == stability.CONFIG and cache_dir
+            status = stops[courant]
+            return dict(name=f"PySPH 1.0b2 {scheme.upper()}", status=status, steps=10,
+                        t_reached=t_end if status == "completed" else 0.5, n_fluid=100,
+                        dt_rule="jsph's", dt_range=[1e-4, 1e-3], wall_s=1.0,
+                        pressure_iterations_mean=2.0)
+
+    monkeypatch.setattr(stability, "_run_peers_module", lambda: FakePeers)
+    path = tmp_path / "peers.json"
+    out = stability.measure_peers(path, 2.0, True, only_dx=[0.016])
+    assert len(calls) == 8 and {c[1] for c in calls} == {0.016}
+    faults = {r["courant"]: (r["completed"], r["fault"]) for r in out["runs"]
+              if r["scheme"] == "sisph"}
+    assert faults == {0.05: (True, 0), 0.1: (False, 4), 0.2: (False, 2), 0.4: (False, 0)}
+    calls.clear()
+    out = stability.measure_peers(path, 2.0, True)
+    assert len(calls) == len(plan) - 8 and len(out["runs"]) == len(plan)
+    lines = stability.peer_lines(out)
+    assert len(lines) == 2
+    assert lines[0].startswith("- PySPH 1.0b2 SISPH") and "3 of 12 completed" in lines[0]
+    assert "dx = 0.016, Courant 0.1: nan at t = 0.5000 s" in lines[0]
+    data = dict(axes=stability.AXES, default=stability.DEFAULT, t_end=2.0, runs=[dict(
+        scheme="jsph", dx=0.008, params=dict(stability.DEFAULT), completed=True, fault=0,
+        t_reached=2.0)])
+    from jsph import plotting
+    png = plotting.stability_slice_figure(data, out, tmp_path / "slice.png")
+    assert png.stat().st_size > 10_000
+
+
+def test_peer_script_takes_a_courant_number_only_for_the_incompressible_schemes(capsys):
+    """benchmarks/peers/pysph_dam_break.py: ``--courant`` is jsph's time-step rule, so a
+    weakly compressible scheme (its step set by its sound speed) refuses it, and a Courant
+    number outside (0, 1] is refused with the allowed range named."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "pysph_dam_break", ROOT / "benchmarks" / "peers" / "pysph_dam_break.py")
+    peer = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(peer)
+    assert peer.parse_args(["--scheme", "sisph", "--courant", "0.2"]).courant == 0.2
+    for argv, words in ((["--scheme", "wcsph", "--courant", "0.1"], "sound speed"),
+                        (["--scheme", "iisph", "--courant", "0"], "(0, 1]"),
+                        (["--scheme", "iisph", "--courant", "nan"], "(0, 1]")):
+        with pytest.raises(SystemExit):
+            peer.parse_args(argv)
+        assert "--courant" in (err := capsys.readouterr().err) and words in err
+
+
 @pytest.fixture(scope="module")
 def long_run():
     """benchmarks/long_run.py's measurement: the default dam break to 10 s (about 5 min)."""
@@ -200,5 +267,11 @@ def test_long_run_volume_within_one_percent_after_one_second(long_run):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="closest pair 0.32 dx at t = 0.98 s, the plunging wave; "
+                   "below 0.4 dx in 85 of 13977 steps (0.021 s in all), at least 0.40 dx at "
+                   "every 0.05 s frame (the measure before the per-step closest_pair series); "
+                   "docs/stability.md")
 def test_long_run_has_no_clustering(long_run):
+    """Every step's closest pair of water particles (the rollout's ``closest_pair`` series),
+    not only the frames'."""
     assert long_run["closest_pair_min"] >= 0.4

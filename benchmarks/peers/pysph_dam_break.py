@@ -5,6 +5,7 @@ Run with the peers' own interpreter (``benchmarks/peers/.venv/bin/python``, made
 
     benchmarks/peers/.venv/bin/python benchmarks/peers/pysph_dam_break.py \
         --scheme sisph|iisph|wcsph [--config configs/dam_break.toml] [--dx DX] [--t-end T]
+        [--courant C]
 
 Scene (numbers read from the toml): a water column ``column_width x column_height`` at the
 left of a tank ``tank_width`` wide, fluid particles on the lattice ((i+1/2)dx, (j+1/2)dx),
@@ -21,6 +22,16 @@ PySPH's usual hdx). Each scheme is set up as PySPH's own 2D dam break example se
 * ``wcsph``: WCSPHScheme with delta-SPH, Wendland quintic, PEC integrator, adaptive dt
   (CFL 0.3) from 0.125 h / c0, Ferrari's h update, Hughes-Graham wall correction
   (``--no-delta-sph``: without delta-SPH).
+
+``--courant C`` (``sisph``, ``iisph``: the stability map's dx x Courant slice) replaces the
+scheme's own time step by jsph's rule (jsph/step.py, ``time_step``) at Courant number C:
+``dt = min(C dx / |u|max, 0.25 sqrt(h / |a|max), dt_max)`` (``dt_max`` the toml's), ``|a|`` the
+last step's ``|u^n - u^{n-1}| / dt`` of each fluid particle, set before every step (and
+shortened to land on ``t_end``); jsph's viscous limit is left out (it never binds on this
+scene). WCSPH takes no ``--courant``: its step is set by its sound speed, not the flow.
+
+A run stops at the first NaN, a collapsed time step, or a fluid particle outside the walled
+box (beyond the outer wall layer; an open tank has no top), as jsph's fault word does.
 
 Runs serially (no OpenMP), with output files only at t = 0 and t_end. Timing: PySPH
 generates and compiles (Cython, C++) its kernels in ``Application.setup()``, which is timed
@@ -65,9 +76,18 @@ def parse_args(argv=None):
                     help="HOME for PySPH's compiled-module cache (default: fresh, cold compile)")
     ap.add_argument("--no-delta-sph", action="store_true",
                     help="wcsph: without the delta-SPH terms (plain artificial viscosity)")
+    ap.add_argument("--courant", type=float, default=None,
+                    help="sisph, iisph: jsph's time-step rule at this Courant number")
     ap.add_argument("--max-wall-s", type=float, default=4 * 3600.0,
                     help="stop (status 'wall limit') after this much stepping time")
-    return ap.parse_args(argv)
+    args = ap.parse_args(argv)
+    if args.courant is not None:
+        if args.scheme == "wcsph":
+            ap.error("--courant: WCSPH's time step is set by its sound speed; "
+                     "only sisph and iisph take a Courant number")
+        if not (math.isfinite(args.courant) and 0.0 < args.courant <= 1.0):
+            ap.error(f"--courant must be in (0, 1], got {args.courant}")
+    return args
 
 
 def cells(length, dx):
@@ -88,7 +108,7 @@ def scene_from_toml(path, dx=None):
                 column_height=s["column_height"], tank_width=s["tank_width"],
                 wall_height=s["wall_height"], lid=bool(s.get("lid", False)),
                 wall_layers=int(s.get("wall_layers", 3)), rho0=ph["rho0"], g=ph["gravity"],
-                nu=ph["nu"], kappa=ph["kappa"], t_end=tm["t_end"])
+                nu=ph["nu"], kappa=ph["kappa"], t_end=tm["t_end"], dt_max=tm["dt_max"])
 
 
 def tank_walls(sc, layers):
@@ -155,6 +175,7 @@ def make_app(args, sc, t_end):
             self.fault = None
             self.step_wall_start = None
             self.dt_range = [math.inf, 0.0]
+            self.u_prev, self.dt_last = None, 0.0   # --courant: the last step's u and dt
 
         def create_scheme(self):
             from pysph.sph.iisph import IISPHScheme
@@ -175,7 +196,10 @@ def make_app(args, sc, t_end):
 
         def configure_scheme(self):
             kw = dict(kernel=self.kernel, tf=t_end)
-            if self.key == "sisph":
+            if args.courant is not None:   # jsph's rule, set in pre_step
+                self.dt0 = sc["dt_max"]
+                kw.update(dt=self.dt0, adaptive_timestep=False, n_damp=0)
+            elif self.key == "sisph":
                 self.dt0 = 0.125 * self.h / self.vref
                 kw.update(dt=self.dt0, adaptive_timestep=False)
             elif self.key == "iisph":
@@ -228,6 +252,35 @@ def make_app(args, sc, t_end):
             self.height.append([float(t), column_height(x, y, self.dx, radius)])
             return True
 
+        def _outside(self):
+            """Whether a fluid particle is outside the walled box (jsph's domain check)."""
+            fl, pad = self.particles[0], self.layers * self.dx
+            top = sc["wall_height"] + pad if sc["lid"] else math.inf
+            return bool(np.any((fl.x < -pad) | (fl.x > cells(sc["tank_width"], self.dx)
+                                                   * self.dx + pad)
+                               | (fl.y < -pad) | (fl.y > top)))
+
+        def pre_step(self, solver):
+            """--courant: jsph's time step (module docstring) before the step."""
+            if args.courant is None:
+                return
+            fl = self.particles[0]
+            u = np.stack([fl.u, fl.v], axis=1)
+            dt = sc["dt_max"]
+            u_max = float(np.max(np.hypot(u[:, 0], u[:, 1])))
+            if u_max > 0:
+                dt = min(dt, args.courant * self.dx / u_max)
+            if self.u_prev is not None and self.dt_last > 0:
+                a = np.hypot(*(u - self.u_prev).T) / self.dt_last
+                a_max = float(np.max(a))
+                if a_max > 0:
+                    dt = min(dt, 0.25 * math.sqrt(self.h / a_max))
+            if not math.isfinite(dt):      # NaN velocities: the post-step check stops it
+                dt = sc["dt_max"]
+            dt = min(dt, solver.tf - solver.t)
+            self.u_prev, self.dt_last = u.copy(), dt
+            solver.dt = dt
+
         def post_step(self, solver):
             start = time.perf_counter()
             if self.pressure_groups:
@@ -242,6 +295,8 @@ def make_app(args, sc, t_end):
                 self.next_sample += args.sample_dt
                 while self.next_sample <= t:
                     self.next_sample += args.sample_dt
+            if stop is None and self._outside():
+                stop = "left the domain"
             if stop is None and not (math.isfinite(solver.dt) and solver.dt > 1e-9):
                 stop = f"time step collapsed (dt = {solver.dt:.3g})"
             if stop is None and start - self.step_wall_start > args.max_wall_s:
@@ -298,12 +353,15 @@ def main(argv=None):
     name = f"PySPH {pysph.__version__} {SCHEME_NAMES[args.scheme]}"
     if args.scheme == "wcsph" and args.no_delta_sph:
         name += " (no delta-SPH)"
-    courant = 0.125 if args.scheme == "sisph" else float(solver.cfl)
+    courant = (args.courant if args.courant is not None
+               else 0.125 if args.scheme == "sisph" else float(solver.cfl))
     dt_rule = {"sisph": "fixed dt = 0.125 h / sqrt(2 g H)",
                "iisph": "adaptive, PySPH's cfl (0.3) times min(h / 2|u|, sqrt(h / 2|a|)), "
                         "from 0.125 h / sqrt(2 g H)",
                "wcsph": "adaptive, PySPH's cfl (0.3) on its sound-speed and force limits, "
                         "50 damped steps from 0.125 h / c0"}[args.scheme]
+    if args.courant is not None:
+        dt_rule = "jsph's: min(C dx / |u|max, 0.25 sqrt(h / |a|max), dt_max)"
     result = dict(
         name=name, scheme=args.scheme, code="PySPH", version=pysph.__version__,
         dx=sc["dx"], n_particles=int(fluid.get_number_of_particles()

@@ -51,12 +51,18 @@ def ensure_env():
         subprocess.run(["bash", str(HERE / "setup.sh")], check=True)
 
 
-def run_once(scheme: str, t_end: float, dx: float | None) -> dict:
-    """One run of pysph_dam_break.py in its own process; its JSON result."""
+def run_once(scheme: str, t_end: float, dx: float | None, *, config: Path = CONFIG,
+             courant: float | None = None, cache_dir: str | None = None) -> dict:
+    """One run of pysph_dam_break.py in its own process; its JSON result. ``courant``:
+    jsph's time-step rule at that Courant number; ``cache_dir``: reuse compiled modules."""
     cmd = [str(PEER_PYTHON), str(HERE / "pysph_dam_break.py"), *SCHEMES[scheme],
-           "--config", str(CONFIG), "--t-end", repr(t_end)]
+           "--config", str(config), "--t-end", repr(t_end)]
     if dx is not None:
         cmd += ["--dx", repr(dx)]
+    if courant is not None:
+        cmd += ["--courant", repr(courant)]
+    if cache_dir is not None:
+        cmd += ["--cache-dir", cache_dir]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     lines = [x for x in proc.stdout.splitlines() if x.startswith("{")]
     if proc.returncode or not lines:
