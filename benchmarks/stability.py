@@ -249,7 +249,8 @@ def measure_peers(json_path: Path, t_end: float, resume: bool, only_dx=None) -> 
     old = json.loads(json_path.read_text()) if resume and json_path.exists() else {}
     done = {_peer_key(r): r for r in old.get("runs", [])} if old.get("t_end") == t_end else {}
     out = dict(config=str(CONFIG.relative_to(ROOT)), t_end=t_end, schemes=PEER_SCHEMES,
-               revision=_revision(), runs=list(done.values()))
+               runs=list(done.values()))
+    revision = _revision()     # each run records the commit of the script it ran
     todo = [r for r in peer_plan() if _peer_key(r) not in done
             and (not only_dx or r["dx"] in only_dx)]
     with tempfile.TemporaryDirectory(prefix="pysph_cache_") as cache:
@@ -258,11 +259,17 @@ def measure_peers(json_path: Path, t_end: float, resume: bool, only_dx=None) -> 
                   f"courant={run['courant']}", flush=True)
             result = peers.run_once(run["scheme"], t_end, run["dx"], config=CONFIG,
                                     courant=run["courant"], cache_dir=cache)
-            out["runs"].append(peer_record(run, result, t_end))
+            out["runs"].append({**peer_record(run, result, t_end), "revision": revision})
             print(f"    {result['status']} (t = {result['t_reached']:.3f} s, "
                   f"{result['wall_s']:.0f} s)", flush=True)
             json_path.write_text(json.dumps(_jsonable(out), indent=1) + "\n")
     return out
+
+
+def _peer_missing(peers: dict, scheme: str) -> int:
+    """How many runs of ``scheme`` in :func:`peer_plan` ``peers`` does not hold."""
+    done = {_peer_key(r) for r in peers["runs"]}
+    return sum(r["scheme"] == scheme and _peer_key(r) not in done for r in peer_plan())
 
 
 def peer_lines(peers: dict) -> list[str]:
@@ -280,6 +287,9 @@ def peer_lines(peers: dict) -> list[str]:
             line += "; " + ", ".join(
                 f"dx = {r['dx']:g}, Courant {_fmt(r['courant'])}: {r['status']}"
                 for r in sorted(bad, key=lambda r: (-r["dx"], r["courant"])))
+        missing = _peer_missing(peers, scheme)
+        if missing:
+            line += f"; {missing} of the slice not run (stopped for time)"
         lines.append(line + ".")
     return lines
 
@@ -397,8 +407,21 @@ def readme_block(data: dict, detail: bool = False) -> str:
             seed_line += ": " + ", ".join(f"{v} x {k}" for k, v in seed["statuses"].items()
                                           if k != "completed")
     lines += [jsph, seed_line + "."]
-    if detail and PEER_JSON.exists():
-        lines += peer_lines(json.loads(PEER_JSON.read_text()))
+    if detail:
+        lines += default_by_dx(data)
+    if PEER_JSON.exists():
+        peer_runs = json.loads(PEER_JSON.read_text())
+        if detail:
+            lines += peer_lines(peer_runs)
+        else:
+            counts = [(rs[0]["name"].split()[-1], sum(r["completed"] for r in rs), len(rs),
+                       _peer_missing(peer_runs, s)) for s in PEER_SCHEMES
+                      if (rs := [r for r in peer_runs["runs"] if r["scheme"] == s])]
+            if counts:
+                lines.append("- PySPH 1.0b2 on the dx x Courant slice (water, jsph's time step; "
+                             "[docs/stability.md](docs/stability.md)): " + ", ".join(
+                                 f"{n} {k} of {t} completed" + (f" ({m} not run)" if m else "")
+                                 for n, k, t, m in counts) + ".")
     peers = _peers() if detail else []
     if peers:
         lines.append("- PySPH 1.0b2 on the water dam break, each scheme with its own time-step rule "
@@ -407,6 +430,21 @@ def readme_block(data: dict, detail: bool = False) -> str:
                          f"{p['status']}" + (f" to {p['t_end']:g} s" if p["status"] == "completed"
                                             else "") for p in peers) + ".")
     return "\n".join(lines) + "\n"
+
+
+def default_by_dx(data: dict) -> list[str]:
+    """docs/stability.md: scheme jsph at the default c, Courant, beta, kappa, per dx: the
+    largest energy rise above the running minimum and the largest volume error."""
+    rows = sorted((r for r in data["runs"] if r["scheme"] == "jsph" and r["completed"]
+                   and r.get("energy_rise_max") is not None
+                   and r.get("volume_error_max") is not None
+                   and all(np.isclose(r["params"][k], DEFAULT[k]) for k in PARAMS)),
+                  key=lambda r: -r["dx"])
+    if not rows:
+        return []
+    return ["- scheme `jsph` at the default c, Courant, beta and kappa, by dx: " + "; ".join(
+        f"dx = {r['dx']:g} m: energy rise {r['energy_rise_max']:.1e} E0, volume error "
+        f"{r['volume_error_max']:.2%}" for r in rows) + "."]
 
 
 def _peers() -> list[dict]:

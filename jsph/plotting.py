@@ -373,18 +373,22 @@ def stability_figure(data: dict, planes, path, *, fixed_dx=None, title=None):
 
 def stability_slice_figure(data: dict, peers: dict, path):
     """The map's dx x Courant slice for jsph's schemes (``data``, the sediment dam break at
-    the default c, beta, kappa) beside PySPH's (``peers``, benchmarks/stability.py
-    ``--peers``: water, jsph's time-step rule), one panel each."""
+    the default c, beta, kappa; scheme jsph also at c = 1, water, at the dx the map has it
+    there) beside PySPH's (``peers``, benchmarks/stability.py ``--peers``: water, jsph's
+    time-step rule), one panel each."""
     plt = _plt()
     axes_values, default = data["axes"], data["default"]
     xs, ys = axes_values["dx"], axes_values["courant"]
-    fixed = {k: v for k, v in default.items() if k not in ("dx", "courant")}
     panels = []
     for scheme in sorted({r["scheme"] for r in data["runs"]}, key=lambda s: s != "jsph"):
-        cells = [(r["dx"], r["params"]["courant"], r) for r in data["runs"]
-                 if r["scheme"] == scheme
-                 and all(np.isclose(r["params"][k], v) for k, v in fixed.items())]
-        panels.append((f"jsph, scheme {scheme} (c = {default['c']:g})", cells))
+        # scheme jsph also as water (c = 1), where the map has it: the peers' fluid
+        for c in (default["c"], 1.0) if scheme == "jsph" else (default["c"],):
+            fixed = {**{k: v for k, v in default.items() if k not in ("dx", "courant")}, "c": c}
+            cells = [(r["dx"], r["params"]["courant"], r) for r in data["runs"]
+                     if r["scheme"] == scheme
+                     and all(np.isclose(r["params"][k], v) for k, v in fixed.items())]
+            if cells:
+                panels.append((f"jsph, scheme {scheme} (c = {c:g})", cells))
     for scheme in dict.fromkeys(r["scheme"] for r in peers["runs"]):
         rs = [r for r in peers["runs"] if r["scheme"] == scheme]
         panels.append((f"{rs[0]['name']} (water)", [(r["dx"], r["courant"], r) for r in rs]))

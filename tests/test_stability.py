@@ -169,6 +169,21 @@ def test_stability_redo_replaces_only_the_selected_runs(tmp_path, monkeypatch):
     assert len(out["runs"]) == len(plan)
 
 
+def test_rollout_records_the_closest_pair_every_step():
+    """The rollout's per-step ``closest_pair`` (dx), the long run's clustering measure: one
+    value per step; the tank at rest keeps its lattice (pairs one spacing apart, to the
+    settling's fraction of a per cent), and the last value is the brute-force closest pair
+    of the final state."""
+    scene, final, traj = simulate_config("hydrostatic.toml", ["time.t_end=0.05"])
+    cp = np.asarray(traj.series["closest_pair"], float)
+    m, dx = scene.static.n_moving, scene.static.dx
+    assert traj.fault == 0 and cp.shape == (traj.steps,)
+    assert 0.99 <= cp.min() and cp.max() <= 1.001
+    r = np.asarray(final.position[:m], float)
+    d = np.linalg.norm(r[:, None] - r[None], axis=-1)[np.triu_indices(m, 1)]
+    assert cp[-1] == pytest.approx(d.min() / dx, rel=1e-5)
+
+
 def test_peer_slice_records_each_stop_and_resumes(tmp_path, monkeypatch):
     """``--peers`` (benchmarks/stability.py): every PySPH run of the dx x Courant slice is run
     with jsph's Courant number and recorded with its stop mapped onto jsph's fault bits; a
@@ -197,12 +212,14 @@ def test_peer_slice_records_each_stop_and_resumes(tmp_path, monkeypatch):
                         pressure_iterations_mean=2.0)
 
     monkeypatch.setattr(stability, "_run_peers_module", lambda: FakePeers)
+    monkeypatch.setattr(stability, "_revision", lambda: "abc1234")
     path = tmp_path / "peers.json"
     out = stability.measure_peers(path, 2.0, True, only_dx=[0.016])
     assert len(calls) == 8 and {c[1] for c in calls} == {0.016}
     faults = {r["courant"]: (r["completed"], r["fault"]) for r in out["runs"]
               if r["scheme"] == "sisph"}
     assert faults == {0.05: (True, 0), 0.1: (False, 4), 0.2: (False, 2), 0.4: (False, 0)}
+    assert {r["revision"] for r in out["runs"]} == {"abc1234"}
     calls.clear()
     out = stability.measure_peers(path, 2.0, True)
     assert len(calls) == len(plan) - 8 and len(out["runs"]) == len(plan)
