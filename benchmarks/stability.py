@@ -266,10 +266,13 @@ def measure_peers(json_path: Path, t_end: float, resume: bool, only_dx=None) -> 
     return out
 
 
-def _peer_missing(peers: dict, scheme: str) -> int:
-    """How many runs of ``scheme`` in :func:`peer_plan` ``peers`` does not hold."""
-    done = {_peer_key(r) for r in peers["runs"]}
-    return sum(r["scheme"] == scheme and _peer_key(r) not in done for r in peer_plan())
+def _peer_tally(peers: dict, scheme: str) -> tuple[list[dict], int, int]:
+    """``(runs, completed, missing)`` of ``scheme`` in ``peers``: its records, how many
+    completed, and how many runs of :func:`peer_plan` it does not hold."""
+    rs = [r for r in peers["runs"] if r["scheme"] == scheme]
+    done = {_peer_key(r) for r in rs}
+    missing = sum(r["scheme"] == scheme and _peer_key(r) not in done for r in peer_plan())
+    return rs, sum(r["completed"] for r in rs), missing
 
 
 def peer_lines(peers: dict) -> list[str]:
@@ -277,17 +280,16 @@ def peer_lines(peers: dict) -> list[str]:
     stopped."""
     lines = []
     for scheme in PEER_SCHEMES:
-        rs = [r for r in peers["runs"] if r["scheme"] == scheme]
+        rs, completed, missing = _peer_tally(peers, scheme)
         if not rs:
             continue
         bad = [r for r in rs if not r["completed"]]
         line = (f"- {rs[0]['name']} on the dx x Courant slice (jsph's time-step rule, water): "
-                f"{sum(r['completed'] for r in rs)} of {len(rs)} completed")
+                f"{completed} of {len(rs)} completed")
         if bad:
             line += "; " + ", ".join(
                 f"dx = {r['dx']:g}, Courant {_fmt(r['courant'])}: {r['status']}"
                 for r in sorted(bad, key=lambda r: (-r["dx"], r["courant"])))
-        missing = _peer_missing(peers, scheme)
         if missing:
             line += f"; {missing} of the slice not run (stopped for time)"
         lines.append(line + ".")
@@ -414,14 +416,12 @@ def readme_block(data: dict, detail: bool = False) -> str:
         if detail:
             lines += peer_lines(peer_runs)
         else:
-            counts = [(rs[0]["name"].split()[-1], sum(r["completed"] for r in rs), len(rs),
-                       _peer_missing(peer_runs, s)) for s in PEER_SCHEMES
-                      if (rs := [r for r in peer_runs["runs"] if r["scheme"] == s])]
-            if counts:
+            tallies = [_peer_tally(peer_runs, s) for s in PEER_SCHEMES]
+            parts = [f"{rs[0]['name'].split()[-1]} {k} of {len(rs)} completed"
+                     + (f" ({m} not run)" if m else "") for rs, k, m in tallies if rs]
+            if parts:
                 lines.append("- PySPH 1.0b2 on the dx x Courant slice (water, jsph's time step; "
-                             "[docs/stability.md](docs/stability.md)): " + ", ".join(
-                                 f"{n} {k} of {t} completed" + (f" ({m} not run)" if m else "")
-                                 for n, k, t, m in counts) + ".")
+                             "[docs/stability.md](docs/stability.md)): " + ", ".join(parts) + ".")
     peers = _peers() if detail else []
     if peers:
         lines.append("- PySPH 1.0b2 on the water dam break, each scheme with its own time-step rule "
