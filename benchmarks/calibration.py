@@ -37,9 +37,11 @@ def block(report: dict, config_name: str, figure: str) -> str:
     loss = report["loss_history"]
     n = report["iterations"]
     per = report["wall_time_s"] / max(n, 1)
+    where = f", commit {report['revision']}" if report.get("revision") else ""
     cost = (f"Wall time {report['wall_time_s']:.0f} s ({per:.1f} s per value_and_grad of a "
             f"{report['max_steps']}-step rollout) plus {report['compile_time_s']:.0f} s compile, "
-            f"on {os.cpu_count()} CPU cores (`benchmarks/calibration.py`; convergence: `{figure}`).")
+            f"on {os.cpu_count()} CPU cores{where} (`benchmarks/calibration.py`; convergence: "
+            f"`{figure}`).")
     if report["target_kind"] == "martin_moyce":
         h, h0 = report["holdout"], report["holdout_initial"]
         return (f"\nFit to Martin & Moyce (`{config_name}`, the front at {len(report['times'])} "
@@ -74,7 +76,9 @@ def main(argv=None):
         with tempfile.TemporaryDirectory() as tmp:
             result = run.calibrate_to_directory(cfg, tmp, progress=True)
             shutil.copy(Path(tmp) / "calibration.png", json_path.with_suffix(".png"))
-        json_path.write_text(json.dumps(result["report"], indent=2) + "\n")
+        from jsph.io import revision
+        report = dict(result["report"], revision=revision(ROOT))  # the code it measured
+        json_path.write_text(json.dumps(report, indent=2) + "\n")
     report = json.loads(json_path.read_text())
     from jsph.io import write_marker_block
 

@@ -5,7 +5,8 @@ Usage: python benchmarks/gradient_checks.py [--steps 1,5,20] [--json docs/gradie
 
 Two scenes with a sediment layer at the bed (c = 2.65, so ``c`` acts), in both free-surface
 modes (``beta`` acts only in the soft one): the tank at rest (``configs/hydrostatic.toml``)
-and the dam break (``configs/dam_break.toml`` at dx = 0.016 m). For n = 1, 5 and 20 steps of
+and the dam break (``configs/dam_break.toml`` at dx = 0.016 m), the soft one at width
+``SOFT_WIDTH`` = 0.05 sigma0 (below). For n = 1, 5 and 20 steps of
 :func:`jsph.unroll`, the derivative of a scalar of the final state -- the dam break: the mean x
 of the water; the tank at rest: the mean pressure of the water, in kPa (at rest nothing moves
 sideways) -- with respect to ``c``, ``beta``, ``kappa``, ``gravity``, ``nu`` and the initial
@@ -19,6 +20,13 @@ break in hard mode. A row whose finite differences are all below the noise floor
 is reported as zero (both), not as a ratio. Writes the JSON and the block
 ``gradient-checks`` of docs/validation.md; ``tests/test_calibrate.py`` runs it (slow) and
 asserts the float64 rows.
+
+Why the soft mode is checked at width 0.05: at the default 0.01 the tank's surface particles
+(``sigma*/sigma0`` about 0.75, against beta = 0.95) sit 20 widths into the sigmoid's tail and the
+rows below them are interior (indicator 0 whatever beta), so beta moves the tank's mean
+pressure by about 3e-9 kPa per unit (AD and FD at cg_tol 1e-13), 6e-10 of the loss: no
+central difference resolves it to 1e-4 (at cg_tol 1e-11 both read -6.6e-7, the solver's
+tolerance, not beta). At width 0.05 the surface particles' indicator is 0.98 and beta acts.
 
 Why the positions are checked off the lattice: scheme ``"jsph"`` counts only compression,
 ``min(sigma0 - sigma*, 0)``, on the rows whose support the free surface cuts, and on the start
@@ -46,7 +54,10 @@ SCENES = {
     "dam break": ("dam_break.toml", SEDIMENT + ["scene.dx=0.016", "scene.tank_width=0.576", "sediment.bottom_layer=0.064",
                                                 "solver.neighbor_capacity=64"]),
 }
-MODES = {"hard": [], "soft": ['solver.free_surface="soft"']}
+#: soft mode at width 0.05 sigma0 (docstring: at the default 0.01 beta has no resolvable
+#: derivative on the tank at rest)
+SOFT_WIDTH = 0.05
+MODES = {"hard": [], "soft": ['solver.free_surface="soft"', f"solver.soft_width={SOFT_WIDTH}"]}
 POSITION_OFFSET = 0.01  # dx: the positions' base point off the start lattice (docstring)
 EPS = {"float64": (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), "float32": (1e-1, 3e-2, 1e-2, 3e-3)}
 #: float64 target of the issue, and float32's own (round-off of a 1e-6 CG and a float32 state)
@@ -138,8 +149,10 @@ def measure(steps_list) -> dict:
     rows = []
     for scene_name, mode, dtype in cases():
         rows += check(scene_name, mode, dtype, steps_list)
+    from jsph.io import revision
     return dict(steps=list(steps_list), eps={k: list(v) for k, v in EPS.items()},
-                tolerance=TOLERANCE, rows=rows, jax=jax.__version__)
+                tolerance=TOLERANCE, soft_width=SOFT_WIDTH, rows=rows, jax=jax.__version__,
+                revision=revision(ROOT))
 
 
 def block(result: dict) -> str:
@@ -167,14 +180,16 @@ def block(result: dict) -> str:
     tol = ", ".join(f"{k} {v:g}" for k, v in result["tolerance"].items())
     lines += ["", f"Smallest |AD - FD| / |FD| over central-difference steps ({eps}; relative to "
                   f"the value, for the positions in dx), after n steps of `jsph.unroll` from the "
-                  f"start state, with a c = 2.65 sediment layer at the bed. Dam break (dx = 0.016 m): "
+                  f"start state, with a c = 2.65 sediment layer at the bed; the soft mode at width "
+                  f"{result.get('soft_width', 0.01):g} sigma0 (docstring). Dam break (dx = 0.016 m): "
                   f"the mean x of the water; tank at rest: its mean pressure. `positions`: every "
                   f"moving particle moved by the step along its own fixed random direction, "
                   f"from {POSITION_OFFSET:g} dx off the start lattice (the lattice is a kink of the "
                   f"compression-only density error: docstring). "
                   f"\"0 (both)\": AD and every "
-                  f"FD below the loss's noise (round-off or CG tolerance). Tolerances: {tol}. Written by "
-                  f"`benchmarks/gradient_checks.py` (`docs/gradient_checks.json`).", ""]
+                  f"FD below the loss's noise (round-off or CG tolerance). Tolerances: {tol}. "
+                  + (f"Measured at commit {result['revision']}. " if result.get("revision") else "")
+                  + "Written by `benchmarks/gradient_checks.py` (`docs/gradient_checks.json`).", ""]
     return "\n".join(lines)
 
 

@@ -216,35 +216,22 @@ def _checked(scene_name, mode):
     return _CHECKS[scene_name, mode]
 
 
-_KNOWN = {  # (scene, mode, leaf): why AD and FD differ by more than 1e-4 today
-    "beta": "the masks derived from the soft indicator are still hard 0.5 thresholds "
-            "(frozen-mask derivative); on the dam break its derivative is below the noise",
-}
-
-
-def _gradient_case(scene_name, mode, leaf):
-    reason = None
-    if leaf == "beta" and mode == "soft" and scene_name == "tank at rest":
-        reason = _KNOWN["beta"]
-    marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-    return pytest.param(scene_name, mode, leaf, marks=marks, id=f"{scene_name}-{mode}-{leaf}")
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("scene_name, mode, leaf", [
-    _gradient_case(s, m, leaf) for s in ("tank at rest", "dam break") for m in ("hard", "soft")
+    pytest.param(s, m, leaf, id=f"{s}-{m}-{leaf}") for s in ("tank at rest", "dam break")
+    for m in ("hard", "soft")
     for leaf in ("c", "beta", "kappa", "gravity", "nu", "positions")])
 def test_gradient_checks_of_every_leaf(scene_name, mode, leaf):
     """benchmarks/gradient_checks.py in float64: jax.grad of 1-, 5- and 20-step rollouts
     (a sediment layer at the bed) against central differences, within 1e-4 wherever the
-    derivative is resolved; in hard mode beta has none (AD and FD both zero). The known
-    misses are strict xfails naming their cause (about 10 min for all cases)."""
+    derivative is resolved; in hard mode beta has none (AD and FD both zero); the soft mode
+    at the benchmark's width, where beta acts on both scenes (about 40 min for all cases)."""
     rows = [r for r in _checked(scene_name, mode) if r["leaf"] == leaf]
     assert len(rows) == 3 and all(r["fault"] == 0 for r in rows)
     assert all(r["status"] != "miss" for r in rows), [(r["steps"], r["rel_error"]) for r in rows]
     if leaf == "beta" and mode == "hard":
         assert all(r["status"] == "zero (both)" for r in rows)
-    if leaf in ("c", "kappa", "gravity"):
+    if leaf in ("c", "kappa", "gravity") or (leaf == "beta" and mode == "soft"):
         assert all(r["status"] == "ok" for r in rows)  # resolved, not zero
 
 
