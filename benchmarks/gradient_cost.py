@@ -77,10 +77,13 @@ def measure(config_path, overrides, t_end, repeats) -> dict:
         runs[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
         print(mode, runs[mode], flush=True)
     import jax
+
+    from jsph.io import revision
     return dict(config=str(Path(config_path).resolve().relative_to(ROOT)), overrides=overrides,
                 t_end=t_end, repeats=repeats, runs=runs, cpu_count=os.cpu_count(),
                 jax=jax.__version__, backend=jax.default_backend(),
-                ratio=runs["value_and_grad"]["median_s"] / runs["forward"]["median_s"])
+                ratio=runs["value_and_grad"]["median_s"] / runs["forward"]["median_s"],
+                revision=revision(ROOT))
 
 
 def block(r: dict) -> str:
@@ -95,8 +98,8 @@ def block(r: dict) -> str:
             f"{f['n_particles']} particles, "
             f"`calibrate.unroll_to` checkpointed per step; peak memory is the process's maximum "
             f"resident set (`ru_maxrss`, compile included), each measurement in its own process; "
-            f"JAX {r['jax']} on {r['backend']} ({r['cpu_count']} CPUs). Written by "
-            f"`benchmarks/gradient_cost.py`.\n")
+            f"JAX {r['jax']} on {r['backend']} ({r['cpu_count']} CPUs)"
+            + (f", commit {r['revision']}" if r.get("revision") else "") + ". Written by `benchmarks/gradient_cost.py`.\n")
 
 
 def main(argv=None):

@@ -87,8 +87,10 @@ def measure(horizons, eps_list) -> dict:
             r["fault"] = int(fault)
         print(f"t = {t:g} s: " + ", ".join(f"{r['leaf']}/{r['observable']} {r['best_rel_error']:.1e}"
                                           for r in rows_t), flush=True)
+    from jsph.io import revision
     return dict(horizons=list(horizons), eps=list(eps_list), overrides=OVERRIDES,
-                max_steps=max_steps, compile_s=compile_s, rows=rows, jax=jax.__version__)
+                max_steps=max_steps, compile_s=compile_s, rows=rows, jax=jax.__version__,
+                revision=revision(ROOT))
 
 
 def block(result: dict) -> str:
@@ -108,9 +110,10 @@ def block(result: dict) -> str:
                   f"of {eps} x the value, float64 (cg_tol 1e-10), the sediment dam break at "
                   f"dx = 0.016 m; mean_x: mean x of the water at t, front: the water front, "
                   f"sediment_centroid_x: the sediment's mean x. One rollout of "
-                  f"{result['max_steps']} steps, frozen at t (`calibrate.unroll_to`). Written by "
-                  f"`benchmarks/gradient_horizon.py` (`docs/gradient_horizon.json`, with every "
-                  f"FD value).", ""]
+                  f"{result['max_steps']} steps, frozen at t (`calibrate.unroll_to`)"
+                  + (f", commit {result['revision']}" if result.get("revision") else "")
+                  + ". Written by `benchmarks/gradient_horizon.py` (`docs/gradient_horizon.json`, "
+                  "with every FD value).", ""]
     return "\n".join(lines)
 
 

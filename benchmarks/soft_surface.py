@@ -40,10 +40,11 @@ def compare(t_end: float) -> dict:
     rel = np.abs(np.interp(t, ts, soft) - hard) / hard
     k = int(np.argmax(rel))
     at = {f"{x:.1f}": float(np.interp(x, t, rel)) for x in np.arange(0.2, t_end + 1e-9, 0.2)}
+    from jsph.io import revision
     return dict(t_end=t_end, dx=cfg.scene.dx, soft_width=cfg.solver.soft_width,
                 beta=cfg.physics.beta, faults={"hard": th.fault, "soft": tsf.fault},
                 steps={"hard": th.steps, "soft": tsf.steps}, max_rel=float(rel[k]),
-                max_rel_time_s=float(t[k]), at=at, target=TARGET)
+                max_rel_time_s=float(t[k]), at=at, target=TARGET, revision=revision(ROOT))
 
 
 def block(r: dict) -> str:
@@ -53,7 +54,7 @@ def block(r: dict) -> str:
             f"soft width {r['soft_width']:g} sigma0: the fronts differ by at most "
             f"{r['max_rel']:.2%} (at t = {r['max_rel_time_s']:.2f} s; target "
             f"{r['target']:.0%}); at " + ", ".join(f"{k} s {v:.2%}" for k, v in r["at"].items())
-            + ".\n")
+            + (f". Measured at commit {r['revision']}" if r.get("revision") else "") + ".\n")
 
 
 def main(argv=None):
