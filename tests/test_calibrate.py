@@ -4,7 +4,6 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 import pytest
 
 from conftest import load_benchmark
@@ -72,26 +71,15 @@ def test_fit_refuses_a_start_outside_its_bounds(scene):
 
 
 @pytest.mark.slow
-def test_synthetic_recovery_of_c_from_the_sediment_centroid(scene):
-    """Observe a c = 2.65 sediment dam break (the sediment centroid at 10 times in 0.2 s),
-    start from c = 1.5: Adam (a halving step every 20 iterations) recovers c within 0.03
-    in 50 iterations (about 3 min on 2 CPU cores)."""
-    s, st = scene
-    times = jnp.linspace(0.02, 0.2, 10)
-    names = ("sediment_centroid_x", "sediment_centroid_y")
-    run = jax.jit(lambda p: calibrate.unroll_to(st, s.particles, p, 0.2, 300))
-    _, truth, _ = run(s.params.replace(c=jnp.float32(2.65)))
-    target = {n: calibrate.observe(truth, n, times) for n in names}
-    scale = {n: float(jnp.std(target[n])) for n in names}
-
-    def loss(records):
-        return sum(jnp.mean(((calibrate.observe(records, n, times) - target[n]) / scale[n]) ** 2)
-                   for n in names)
-
-    schedule = optax.exponential_decay(0.15, transition_steps=20, decay_rate=0.5)
-    result = calibrate.fit(st, s.particles, s.params.replace(c=jnp.float32(1.5)), loss,
-                           bounds={"c": (1.0, 5.0)}, t_end=0.2, max_steps=300,
-                           optimizer=optax.adam(schedule, b1=0.7), iterations=50)
+def test_synthetic_recovery_of_c_from_the_sediment_centroid_and_front():
+    """configs/calibrate_c.toml as shipped: observe a c = 2.65 sediment dam break (the
+    sediment centroid's x and the sediment front at 10 times in 0.4 s, through the impact on
+    the far wall), start from c = 1.5: Adam recovers c within 0.03 in 50 iterations (about
+    6 min on 2 CPU cores)."""
+    cfg = config.load(ROOT / "configs" / "calibrate_c.toml")
+    assert cfg.calibrate.iterations == 50 and float(cfg.physics.c) == 1.5
+    assert max(cfg.calibrate.times) == 0.4 and len(cfg.calibrate.times) == 10
+    result = calibrate.from_config(cfg, progress=False).fit
     assert set(result.faults) == {0}
     assert result.loss_history[-1] < 1e-2 * result.loss_history[0]
     assert result.fitted["c"] == pytest.approx(2.65, abs=0.03)
@@ -141,7 +129,7 @@ def test_calibrate_cli_moves_c_towards_the_truth_and_writes_its_report(tmp_path)
     assert all(1.5 <= a < b < 2.65 for a, b in zip(c, c[1:])), c
     assert report["fitted"]["c"] == c[-1]
     assert report["error"]["c"] == pytest.approx(c[-1] - 2.65)
-    assert set(report["target"]) == {"sediment_centroid_x", "sediment_centroid_y"}
+    assert set(report["target"]) == {"sediment_centroid_x", "sediment_front"}
     assert len(report["target"]["sediment_centroid_x"]) == len(report["times"]) == 10
     assert len(report["grad_norm_history"]) == 4 and report["wall_time_s"] > 0
 
@@ -152,7 +140,7 @@ def test_calibrate_cli_moves_c_towards_the_truth_and_writes_its_report(tmp_path)
     (["calibrate.bounds={c=[2.0,5.0]}"], "the start value physics.c = 1.5 must lie strictly"),
     (["calibrate.bounds={kappa=[1.2,1.6]}"], "exceeds solver.kappa_max"),
     (["calibrate.observables=['probe:P9']"], "'probe:P9' names no [[probes]] entry"),
-    (["calibrate.times=[0.1,0.3]"], "0.3 s is after time.t_end = 0.2 s"),
+    (["calibrate.times=[0.1,0.5]"], "0.5 s is after time.t_end = 0.4 s"),
     (["sediment.bottom_layer=0.0"], "'sediment_centroid_x' needs sediment"),
 ])
 def test_calibrate_cli_refuses_bad_input_and_writes_nothing(tmp_path, capsys, overrides, message):
