@@ -8,16 +8,19 @@ Usage: python benchmarks/gradient_cost.py [--config configs/dam_break.toml] [--t
 
 The rollout is :func:`jsph.calibrate.unroll_to` to ``--t-end`` (checkpointed per step, so the
 reverse pass stores one carry per step and recomputes each step's activations), its loss the
-mean x of the water at t_end plus the front at t_end. Each of the two measurements runs in
+mean x of the water at t_end plus the front at t_end. Each of the three measurements runs in
 its own subprocess, so that its peak resident memory (``ru_maxrss``, compile included) is its
-own: the forward rollout (jit), and ``jax.value_and_grad`` with respect to every ``Params``
-leaf. Times are medians of ``--repeats`` calls after a first (compiling) call. Writes the JSON
+own: the forward rollout (jit), ``jax.value_and_grad`` with respect to every ``Params``
+leaf, and the same with nested checkpointing (``unroll_to(..., chunk=C)``, C = the
+ceiling of sqrt(max_steps): one carry stored per chunk, plus one per step of the chunk being
+differentiated). Times are medians of ``--repeats`` calls after a first (compiling) call. Writes the JSON
 and the block ``gradient-cost`` of docs/performance.md.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -26,6 +29,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the measurements, each in its own process
+MODES = ("forward", "value_and_grad", "value_and_grad_nested")
 
 
 def worker(config_path: str, overrides: list, t_end: float, mode: str, repeats: int) -> dict:
@@ -41,11 +46,12 @@ def worker(config_path: str, overrides: list, t_end: float, mode: str, repeats: 
     _, traj = rollout.simulate(scene, progress=False)  # sizes lists and horizon
     static = traj.static
     max_steps = int(traj.steps * 1.1) + 8
+    chunk = math.isqrt(max_steps - 1) + 1 if mode == "value_and_grad_nested" else 0
     water = jnp.asarray(np.asarray(scene.particles.kind) != WALL)
 
     def loss(params):
         final, records, faults = calibrate.unroll_to(static, scene.particles, params, t_end,
-                                                     max_steps)
+                                                     max_steps, chunk=chunk)
         mean_x = jnp.sum(jnp.where(water, final.position[:, 0], 0.0)) / jnp.sum(water)
         return mean_x + records["front"][-1], jnp.bitwise_or.reduce(faults)
 
@@ -62,14 +68,15 @@ def worker(config_path: str, overrides: list, t_end: float, mode: str, repeats: 
     fault = int((out[1] if mode == "forward" else out[0][1]))
     return dict(mode=mode, wall_s=walls, median_s=statistics.median(walls),
                 first_call_s=first, compile_s=first - statistics.median(walls),
-                steps=traj.steps, max_steps=max_steps, fault=fault,
+                steps=traj.steps, max_steps=max_steps, chunk=chunk,
+                horizon=calibrate.horizon(max_steps, chunk), fault=fault,
                 peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                 n_particles=int(scene.particles.n), n_moving=int(static.n_moving))
 
 
 def measure(config_path, overrides, t_end, repeats) -> dict:
     runs = {}
-    for mode in ("forward", "value_and_grad"):
+    for mode in MODES:
         proc = subprocess.run([sys.executable, __file__, "--worker", mode, "--config", config_path,
                                "--t-end", repr(t_end), "--repeats", str(repeats),
                                *[f"--set={o}" for o in overrides]],
@@ -83,21 +90,26 @@ def measure(config_path, overrides, t_end, repeats) -> dict:
                 t_end=t_end, repeats=repeats, runs=runs, cpu_count=os.cpu_count(),
                 jax=jax.__version__, backend=jax.default_backend(),
                 ratio=runs["value_and_grad"]["median_s"] / runs["forward"]["median_s"],
+                ratio_nested=runs["value_and_grad_nested"]["median_s"] / runs["forward"]["median_s"],
                 revision=revision(ROOT))
 
 
 def block(r: dict) -> str:
-    f, g = r["runs"]["forward"], r["runs"]["value_and_grad"]
+    f, g, n = (r["runs"][m] for m in MODES)
     return (f"\n| rollout to t = {r['t_end']:g} s ({f['steps']} steps, scan of {f['max_steps']}) "
             f"| wall s (median of {r['repeats']}) | compile s | peak memory MB |\n|---|---|---|---|\n"
             f"| forward (`jit`) | {f['median_s']:.1f} | {f['compile_s']:.1f} | {f['peak_rss_mb']:.0f} |\n"
             f"| `value_and_grad`, every `Params` leaf | {g['median_s']:.1f} | {g['compile_s']:.1f} "
-            f"| {g['peak_rss_mb']:.0f} |\n\n"
-            f"value_and_grad / forward = {r['ratio']:.2f}. `{r['config']}`"
+            f"| {g['peak_rss_mb']:.0f} |\n"
+            f"| the same, nested checkpointing (chunks of {n['chunk']} steps, scan of "
+            f"{n['horizon']}) | {n['median_s']:.1f} | {n['compile_s']:.1f} | {n['peak_rss_mb']:.0f} |\n\n"
+            f"value_and_grad / forward = {r['ratio']:.2f}, nested {r['ratio_nested']:.2f}. "
+            f"`{r['config']}`"
             f"{''.join(' --set ' + o for o in r['overrides'])}, {f['n_moving']} moving of "
             f"{f['n_particles']} particles, "
-            f"`calibrate.unroll_to` checkpointed per step; peak memory is the process's maximum "
-            f"resident set (`ru_maxrss`, compile included), each measurement in its own process; "
+            f"`calibrate.unroll_to` checkpointed per step (nested: in chunks as well); peak memory "
+            f"is the process's maximum resident set (`ru_maxrss`, compile included), each "
+            f"measurement in its own process; "
             f"JAX {r['jax']} on {r['backend']} ({r['cpu_count']} CPUs)"
             + (f", commit {r['revision']}" if r.get("revision") else "") + ". Written by `benchmarks/gradient_cost.py`.\n")
 

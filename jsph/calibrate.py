@@ -31,16 +31,32 @@ from .step import phase_properties
 FAULT_HORIZON = 256
 
 
+def horizon(max_steps: int, chunk: int = 0) -> int:
+    """Steps :func:`unroll_to` scans: ``max_steps``, rounded up to a multiple of ``chunk``
+    when the rollout is checkpointed in chunks (``chunk`` > 0)."""
+    return -(-max_steps // chunk) * chunk if chunk > 0 else max_steps
+
+
 def unroll_to(static: Static, particles: Particles, params: Params, t_end, max_steps: int, *,
-              checkpoint: bool = True):
+              checkpoint: bool = True, chunk: int = 0):
     """Differentiable rollout to the physical time ``t_end``: ``(final, records, faults)``.
 
-    ``records`` holds the per-step series [max_steps] (see :func:`jsph.rollout.make_advance`)
-    plus ``active`` (the step advanced the state; frozen steps repeat the final state's
-    time and values). ``faults`` [max_steps] are the per-step fault words; the last one
-    also carries :data:`FAULT_HORIZON` if ``t_end`` was not reached. Wrap in :func:`jsph.jit`
-    with ``static`` and ``max_steps`` static; ``t_end`` may be traced.
+    ``records`` holds the per-step series [S] (see :func:`jsph.rollout.make_advance`) plus
+    ``active`` (the step advanced the state; frozen steps repeat the final state's time and
+    values), S = :func:`horizon` ``(max_steps, chunk)``. ``faults`` [S] are the per-step
+    fault words; the last one also carries :data:`FAULT_HORIZON` if ``t_end`` was not
+    reached. Wrap in :func:`jsph.jit` with ``static``, ``max_steps`` and ``chunk`` static;
+    ``t_end`` may be traced.
+
+    Memory of the reverse pass: with ``checkpoint`` every step is a ``jax.checkpoint``, so
+    the gradient stores one state per step and recomputes each step's activations. With
+    ``chunk`` > 0 as well, the steps are scanned in chunks of ``chunk`` steps, each chunk
+    checkpointed too (nested checkpointing): the gradient stores one state per chunk, plus
+    one per step of the chunk it is differentiating, about ``2 sqrt(S)`` states for
+    ``chunk ~ sqrt(S)`` instead of S, for one more forward pass of every chunk.
     """
+    if chunk < 0:
+        raise ValueError(f"unroll_to: chunk = {chunk} must be >= 0 (0: no chunks)")
     rollout.check_params(params, static)
     advance = rollout.make_advance(static)
     particles = phase_properties(particles, params, static.fluid_mass, static.fluid_rest_density)
@@ -62,8 +78,18 @@ def unroll_to(static: Static, particles: Particles, params: Params, t_end, max_s
         body = jax.checkpoint(body)
     template = jax.eval_shape(advance, particles, params, t_end)[1]
     empty = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), template)
-    (final, _), (records, faults) = jax.lax.scan(body, (particles, empty), None,
-                                                 length=max_steps)
+    if chunk > 0:
+        @jax.checkpoint
+        def chunk_body(carry, _):  # the reverse pass stores this carry and re-runs the chunk
+            return jax.lax.scan(body, carry, None, length=chunk)
+
+        (final, _), per_chunk = jax.lax.scan(chunk_body, (particles, empty), None,
+                                             length=horizon(max_steps, chunk) // chunk)
+        records, faults = jax.tree_util.tree_map(
+            lambda x: x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:]), per_chunk)
+    else:
+        (final, _), (records, faults) = jax.lax.scan(body, (particles, empty), None,
+                                                     length=max_steps)
     short = final.time < t_end - eps
     faults = faults.at[-1].set(faults[-1] | jnp.where(short, FAULT_HORIZON, 0))
     return final, records, faults
@@ -121,11 +147,12 @@ _GROW = rollout.FAULT_OVERFLOW | rollout.FAULT_WALL_OVERFLOW
 
 def fit(static: Static, particles: Particles, params: Params, loss_of_records, *,
         bounds: dict, t_end: float, max_steps: int, optimizer=None, iterations: int = 50,
-        callback=None, max_capacity: int = 512) -> FitResult:
+        callback=None, max_capacity: int = 512, chunk: int = 0) -> FitResult:
     """Fit the ``Params`` leaves named in ``bounds`` ({name: (lo, hi)}) by gradient.
 
     ``loss_of_records(records) -> scalar`` scores a rollout (:func:`unroll_to` to ``t_end``
-    in ``max_steps`` steps, from ``particles``); each leaf starts at its value in
+    in ``max_steps`` steps, from ``particles``, checkpointed in chunks of ``chunk`` steps if
+    ``chunk`` > 0: nested checkpointing for long horizons); each leaf starts at its value in
     ``params`` and is optimised as ``bounded(z, lo, hi)``. ``optimizer`` is an optax
     GradientTransformation (default ``optax.adam(0.1)`` on z). Each iteration evaluates the
     loss and its gradient, then updates (not after the last): ``fitted`` are the values of
@@ -161,7 +188,7 @@ def fit(static: Static, particles: Particles, params: Params, loss_of_records, *
 
         def loss(z):
             p = params.replace(**values_of(z))
-            _, records, faults = unroll_to(st, particles, p, t_end, steps)
+            _, records, faults = unroll_to(st, particles, p, t_end, steps, chunk=chunk)
             return loss_of_records(records), jnp.bitwise_or.reduce(faults)
 
         start = _time.perf_counter()
@@ -378,7 +405,8 @@ def from_config(config, *, progress: bool = True, callback=None) -> Calibration:
     try:
         result = fit(static, scene.particles, scene.params, loss, bounds=dict(cal.bounds),
                      t_end=t_end, max_steps=max_steps, optimizer=_optimizer(cal),
-                     iterations=cal.iterations, callback=report)
+                     iterations=cal.iterations, callback=report,
+                     chunk=cal.checkpoint_chunk)
     finally:
         if bar is not None:
             bar.close()

@@ -163,6 +163,10 @@ class CalibrateConfig:
     iterations: int = _spec(50, lo=1, hi=100000, doc="optimiser iterations")
     max_steps: int | None = _spec(None, lo=1, hi=10_000_000, optional=True,
                                   doc="steps each rollout scans (default 1.5 x the start run's)")
+    checkpoint_chunk: int = _spec(0, lo=0, hi=1_000_000,
+                                  doc="steps per checkpointed chunk of the rollout (nested "
+                                      "checkpointing: the gradient stores a state per chunk, not "
+                                      "per step; about sqrt(max_steps) for long horizons; 0: per step)")
 
 
 PROBE_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_.-")

@@ -45,6 +45,45 @@ def test_a_horizon_too_short_for_the_time_is_a_fault(scene):
     assert int(faults[-1]) & calibrate.FAULT_HORIZON and float(final.time) < 0.05
 
 
+def test_rollout_checkpointed_in_chunks_matches_the_per_step_one():
+    """Nested checkpointing (chunks of 5 steps, the horizon rounded up from 24 to 25 steps)
+    is the same rollout: the same records step by step, the same final state, the same
+    gradient in c and kappa of an observation at t_end (float64, cg_tol 1e-11: agreement to
+    round-off of the solves)."""
+    t_end = 0.012
+    with jax.enable_x64(True):
+        s = scenes.build(config.load(ROOT / "configs" / "dam_break_sediment.toml", SEDIMENT + [
+            'solver.dtype="float64"', "solver.cg_tol=1e-11"]))
+        st = s.static.replace(side_capacity=2 * s.static.side_capacity, image_capacity=12)
+
+        def run(chunk):
+            def loss(c, kappa):
+                p = s.params.replace(c=c, kappa=kappa)
+                final, records, faults = calibrate.unroll_to(st, s.particles, p, t_end, 24,
+                                                             chunk=chunk)
+                obs = calibrate.observe(records, "sediment_centroid_x", jnp.array([t_end]))[0]
+                return obs + records["front"][-1], (final, records, faults)
+            return jax.jit(jax.value_and_grad(loss, argnums=(0, 1), has_aux=True))(
+                jnp.float64(2.65), jnp.float64(1.3))
+
+        (v0, (f0, r0, e0)), g0 = run(0)
+        (v1, (f1, r1, e1)), g1 = run(5)
+    assert calibrate.horizon(24, 5) == 25 and r1["time"].shape == (25,) and e1.shape == (25,)
+    n = int(np.sum(r0["active"]))
+    assert 10 < n < 24 and int(np.sum(r1["active"])) == n
+    assert int(np.bitwise_or.reduce(np.asarray(e1))) == 0
+    for name in ("time", "front", "sediment_centroid_x", "kinetic_energy"):
+        np.testing.assert_allclose(r1[name][:24], r0[name], rtol=1e-9, err_msg=name)
+        assert np.all(np.asarray(r1[name][n:]) == np.asarray(r1[name][n - 1])), name  # frozen
+    np.testing.assert_allclose(f1.position, f0.position, rtol=0, atol=1e-12)
+    assert float(v1) == pytest.approx(float(v0), rel=1e-12)
+    for a, b in zip(g1, g0):
+        assert abs(float(b)) > 1e-6  # a real dependence, not a zero gradient
+        assert float(a) == pytest.approx(float(b), rel=1e-7)
+    with pytest.raises(ValueError, match="chunk = -1 must be >= 0"):
+        calibrate.unroll_to(st, s.particles, s.params, t_end, 24, chunk=-1)
+
+
 def test_observation_gradient_in_c_matches_finite_differences(scene):
     """d/dc of the sediment centroid at five times in 0.08 s (the slumping sediment layer,
     before any impact): jax.grad through unroll_to, the time axis included, against a
@@ -109,8 +148,9 @@ def test_fit_regrows_short_lists_and_horizon_and_redoes_the_iteration(scene):
 
 
 def test_calibrate_cli_moves_c_towards_the_truth_and_writes_its_report(tmp_path):
-    """configs/calibrate_c.toml, observed to 0.1 s, for 4 iterations: the loss falls at every
-    iteration and c rises from 1.5 towards the true 2.65; calibration.json and
+    """configs/calibrate_c.toml, observed to 0.1 s, for 4 iterations, its rollout checkpointed
+    in chunks of 32 steps (the notebook 03 smoke run covers the default, per step): the loss
+    falls at every iteration and c rises from 1.5 towards the true 2.65; calibration.json and
     calibration.png are written."""
     from jsph import cli
     import json
@@ -118,7 +158,7 @@ def test_calibrate_cli_moves_c_towards_the_truth_and_writes_its_report(tmp_path)
     code = cli.main(["calibrate", str(ROOT / "configs" / "calibrate_c.toml"), "--out", str(out),
                      "--set", "calibrate.iterations=4", "--set", "time.t_end=0.1", "--set",
                      "calibrate.times=[0.01,0.02,0.03,0.04,0.05,0.06,0.07,0.08,0.09,0.1]",
-                     "--no-progress"])
+                     "--set", "calibrate.checkpoint_chunk=32", "--no-progress"])
     assert code == 0
     report = json.loads((out / "calibration.json").read_text())
     assert (out / "calibration.png").stat().st_size > 1000
