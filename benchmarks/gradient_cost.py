@@ -8,12 +8,13 @@ Usage: python benchmarks/gradient_cost.py [--config configs/dam_break.toml] [--t
 
 The rollout is :func:`jsph.calibrate.unroll_to` to ``--t-end`` (checkpointed per step, so the
 reverse pass stores one carry per step and recomputes each step's activations), its loss the
-mean x of the water at t_end plus the front at t_end. Each of the three measurements runs in
-its own subprocess, so that its peak resident memory (``ru_maxrss``, compile included) is its
-own: the forward rollout (jit), ``jax.value_and_grad`` with respect to every ``Params``
-leaf, and the same with nested checkpointing (``unroll_to(..., chunk=C)``, C = the
-ceiling of sqrt(max_steps): one carry stored per chunk, plus one per step of the chunk being
-differentiated). Times are medians of ``--repeats`` calls after a first (compiling) call. Writes the JSON
+mean x of the water at t_end plus the front at t_end. Three measurements, each in its own
+subprocess so that its peak resident memory (``ru_maxrss``, compile included) is its own: the
+forward rollout (jit), ``jax.value_and_grad`` with respect to every ``Params`` leaf, and the
+same with nested checkpointing (``unroll_to(..., chunk=C)``, C = the ceiling of
+sqrt(max_steps): one carry stored per chunk, plus one per step of the chunk being
+differentiated). Each also reports XLA's account of the compiled function's temporary
+buffers (``memory_analysis()``), where the reverse pass's stored carries live. Times are medians of ``--repeats`` calls after a first (compiling) call. Writes the JSON
 and the block ``gradient-cost`` of docs/performance.md.
 """
 from __future__ import annotations
@@ -66,11 +67,15 @@ def worker(config_path: str, overrides: list, t_end: float, mode: str, repeats: 
         jax.block_until_ready(fn(scene.params))
         walls.append(time.perf_counter() - start)
     fault = int((out[1] if mode == "forward" else out[0][1]))
+    # XLA's own account of the executable's buffers (after the timed calls: the compile is
+    # cached): the temporaries hold the scan's stored carries
+    memory = fn.lower(scene.params).compile().memory_analysis()
     return dict(mode=mode, wall_s=walls, median_s=statistics.median(walls),
                 first_call_s=first, compile_s=first - statistics.median(walls),
                 steps=traj.steps, max_steps=max_steps, chunk=chunk,
                 horizon=calibrate.horizon(max_steps, chunk), fault=fault,
                 peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                xla_temp_mb=memory.temp_size_in_bytes / 1e6,
                 n_particles=int(scene.particles.n), n_moving=int(static.n_moving))
 
 
@@ -97,19 +102,24 @@ def measure(config_path, overrides, t_end, repeats) -> dict:
 def block(r: dict) -> str:
     f, g, n = (r["runs"][m] for m in MODES)
     return (f"\n| rollout to t = {r['t_end']:g} s ({f['steps']} steps, scan of {f['max_steps']}) "
-            f"| wall s (median of {r['repeats']}) | compile s | peak memory MB |\n|---|---|---|---|\n"
-            f"| forward (`jit`) | {f['median_s']:.1f} | {f['compile_s']:.1f} | {f['peak_rss_mb']:.0f} |\n"
+            f"| wall s (median of {r['repeats']}) | compile s | peak memory MB | XLA temporaries MB |"
+            f"\n|---|---|---|---|---|\n"
+            f"| forward (`jit`) | {f['median_s']:.1f} | {f['compile_s']:.1f} | {f['peak_rss_mb']:.0f} "
+            f"| {f['xla_temp_mb']:.1f} |\n"
             f"| `value_and_grad`, every `Params` leaf | {g['median_s']:.1f} | {g['compile_s']:.1f} "
-            f"| {g['peak_rss_mb']:.0f} |\n"
+            f"| {g['peak_rss_mb']:.0f} | {g['xla_temp_mb']:.1f} |\n"
             f"| the same, nested checkpointing (chunks of {n['chunk']} steps, scan of "
-            f"{n['horizon']}) | {n['median_s']:.1f} | {n['compile_s']:.1f} | {n['peak_rss_mb']:.0f} |\n\n"
+            f"{n['horizon']}) | {n['median_s']:.1f} | {n['compile_s']:.1f} | {n['peak_rss_mb']:.0f} "
+            f"| {n['xla_temp_mb']:.1f} |\n\n"
             f"value_and_grad / forward = {r['ratio']:.2f}, nested {r['ratio_nested']:.2f}. "
             f"`{r['config']}`"
             f"{''.join(' --set ' + o for o in r['overrides'])}, {f['n_moving']} moving of "
             f"{f['n_particles']} particles, "
             f"`calibrate.unroll_to` checkpointed per step (nested: in chunks as well); peak memory "
-            f"is the process's maximum resident set (`ru_maxrss`, compile included), each "
-            f"measurement in its own process; "
+            f"is the process's maximum resident set (`ru_maxrss`, compile and the JAX runtime "
+            f"included), each measurement in its own process; the XLA temporaries are the "
+            f"executable's temporary buffers (`memory_analysis()` of the compiled function), "
+            f"where the stored carries live; "
             f"JAX {r['jax']} on {r['backend']} ({r['cpu_count']} CPUs)"
             + (f", commit {r['revision']}" if r.get("revision") else "") + ". Written by `benchmarks/gradient_cost.py`.\n")
 
