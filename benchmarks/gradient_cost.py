@@ -15,7 +15,8 @@ same with nested checkpointing (``unroll_to(..., chunk=C)``, C = the ceiling of
 sqrt(max_steps): one carry stored per chunk, plus one per step of the chunk being
 differentiated). Each also reports XLA's account of the compiled function's temporary
 buffers (``memory_analysis()``), where the reverse pass's stored carries live. Times are medians of ``--repeats`` calls after a first (compiling) call. Writes the JSON
-and the block ``gradient-cost`` of docs/performance.md.
+and the block ``gradient-cost`` of docs/performance.md, and the summary
+``gradient-cost-summary`` of README.md.
 """
 from __future__ import annotations
 
@@ -124,6 +125,17 @@ def block(r: dict) -> str:
             + (f", commit {r['revision']}" if r.get("revision") else "") + ". Written by `benchmarks/gradient_cost.py`.\n")
 
 
+def readme_summary(r: dict) -> str:
+    f, g, n = (r["runs"][m] for m in MODES)
+    return (f"\nCost of a gradient: `value_and_grad` of the {r['t_end']:g} s dam break "
+            f"({f['steps']} steps, every `Params` leaf) takes {r['ratio']:.2f}x the forward "
+            f"rollout, peak resident memory {g['peak_rss_mb']:.0f} MB (forward "
+            f"{f['peak_rss_mb']:.0f} MB); its stored carries are {g['xla_temp_mb']:.0f} MB of "
+            f"XLA temporaries, {n['xla_temp_mb']:.0f} MB with `calibrate.checkpoint_chunk = "
+            f"{n['chunk']}` ({r['ratio_nested']:.2f}x the forward). Commit {r['revision']}, "
+            f"{r['cpu_count']} CPUs; docs/performance.md.\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--config", default=str(ROOT / "configs" / "dam_break.toml"))
@@ -132,6 +144,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--json", default=str(ROOT / "docs" / "gradient_cost.json"))
     ap.add_argument("--doc", default=str(ROOT / "docs" / "performance.md"))
+    ap.add_argument("--readme", default=str(ROOT / "README.md"))
     ap.add_argument("--render", action="store_true")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -141,6 +154,7 @@ def main(argv=None):
     from jsph.io import refresh_block
     print(refresh_block(args.json, args.doc, "gradient-cost", block, None if args.render else
                         lambda: measure(args.config, args.set, args.t_end, args.repeats)))
+    print(refresh_block(args.json, args.readme, "gradient-cost-summary", readme_summary))
 
 
 if __name__ == "__main__":
