@@ -102,16 +102,14 @@ def measure(config_path, overrides, t_end, repeats) -> dict:
 
 def block(r: dict) -> str:
     f, g, n = (r["runs"][m] for m in MODES)
+    rows = [("forward (`jit`)", f), ("`value_and_grad`, every `Params` leaf", g),
+            (f"the same, nested checkpointing (chunks of {n['chunk']} steps, scan of "
+             f"{n['horizon']})", n)]
+    table = "".join(f"| {label} | {x['median_s']:.1f} | {x['compile_s']:.1f} | "
+                    f"{x['peak_rss_mb']:.0f} | {x['xla_temp_mb']:.1f} |\n" for label, x in rows)
     return (f"\n| rollout to t = {r['t_end']:g} s ({f['steps']} steps, scan of {f['max_steps']}) "
             f"| wall s (median of {r['repeats']}) | compile s | peak memory MB | XLA temporaries MB |"
-            f"\n|---|---|---|---|---|\n"
-            f"| forward (`jit`) | {f['median_s']:.1f} | {f['compile_s']:.1f} | {f['peak_rss_mb']:.0f} "
-            f"| {f['xla_temp_mb']:.1f} |\n"
-            f"| `value_and_grad`, every `Params` leaf | {g['median_s']:.1f} | {g['compile_s']:.1f} "
-            f"| {g['peak_rss_mb']:.0f} | {g['xla_temp_mb']:.1f} |\n"
-            f"| the same, nested checkpointing (chunks of {n['chunk']} steps, scan of "
-            f"{n['horizon']}) | {n['median_s']:.1f} | {n['compile_s']:.1f} | {n['peak_rss_mb']:.0f} "
-            f"| {n['xla_temp_mb']:.1f} |\n\n"
+            f"\n|---|---|---|---|---|\n{table}\n"
             f"value_and_grad / forward = {r['ratio']:.2f}, nested {r['ratio_nested']:.2f}. "
             f"`{r['config']}`"
             f"{''.join(' --set ' + o for o in r['overrides'])}, {f['n_moving']} moving of "
