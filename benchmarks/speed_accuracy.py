@@ -41,7 +41,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-#: name -> --set overrides of configs/dam_break.toml (one factor at a time through the default)
+#: name -> --set overrides of configs/dam_break.toml (one factor at a time through the default, then
+#: the combinations of the factors that cost least for the same front)
 POINTS = {
     "default": [],
     "dx=0.016": ["scene.dx=0.016", "scene.tank_width=0.576"],
@@ -57,6 +58,13 @@ POINTS = {
     "courant=0.2": ["time.courant=0.2"],
     "dx=0.016,cg_tol=1e-4": ["scene.dx=0.016", "scene.tank_width=0.576", "solver.cg_tol=1e-4"],
     "dx=0.004,cg_tol=1e-4": ["scene.dx=0.004", "solver.cg_tol=1e-4"],
+    "courant=0.4": ["time.courant=0.4"],
+    "courant=0.2,cg_tol=1e-4": ["time.courant=0.2", "solver.cg_tol=1e-4"],
+    "courant=0.4,cg_tol=1e-4": ["time.courant=0.4", "solver.cg_tol=1e-4"],
+    "dx=0.016,courant=0.4,cg_tol=1e-4": ["scene.dx=0.016", "scene.tank_width=0.576",
+                                         "time.courant=0.4", "solver.cg_tol=1e-4"],
+    "dx=0.004,courant=0.4,cg_tol=1e-4": ["scene.dx=0.004", "time.courant=0.4",
+                                         "solver.cg_tol=1e-4"],
 }
 QUICK = ["default", "dx=0.016", "cg_tol=1e-4"]
 
