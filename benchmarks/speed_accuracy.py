@@ -21,8 +21,9 @@ point runs in its own process (so its peak resident memory is its own): the scen
 Results go to ``docs/speed_accuracy.json`` (``points``, ``peers`` -- written by
 ``benchmarks/peers/run_peers.py``, PySPH 1.0b2 on the same scene -- and ``machine``), the chart to
 ``docs/speed_accuracy.png`` (stepping time per simulated second, log, against the aligned
-front error, the Pareto front marked), a summary (the default, the cheapest Pareto point, the
-peers) to the README block ``speed-accuracy`` and every point to the block ``speed-accuracy-points`` of docs/performance.md. ``--scaling`` adds the cost per particle per CG iteration (the PPE
+front error, the Pareto front marked), a summary (the default, each accuracy preset of
+``jsph.config.PRESETS`` -- the point with the preset's overrides --, the cheapest Pareto point,
+the peers) to the README block ``speed-accuracy`` and every point to the block ``speed-accuracy-points`` of docs/performance.md. ``--scaling`` adds the cost per particle per CG iteration (the PPE
 matvec, the unit of the solve) for tanks of 1k to 100k+ particles (``scaling`` in the JSON,
 ``docs/matvec_scaling.png``). ``--render`` redraws chart and README block from the JSON.
 """
@@ -229,25 +230,45 @@ def scaling_chart(result, path: Path):
     plt.close(fig)
 
 
+def preset_points(result) -> dict:
+    """``{preset name: its point}``: the point whose overrides are the preset's
+    (``jsph.config.PRESETS``); SystemExit naming the preset if that point was not run."""
+    from jsph.config import PRESETS
+    by_overrides = {tuple(sorted(p["overrides"])): p for p in result["points"]}
+    out = {}
+    for name, sets in PRESETS.items():
+        if tuple(sorted(sets)) not in by_overrides:
+            raise SystemExit(f"preset {name!r} ({', '.join(sets)}): no point has its overrides; "
+                             "add it to POINTS and run it")
+        out[name] = by_overrides[tuple(sorted(sets))]
+    return out
+
+
 def readme_summary(result) -> str:
-    """Two sentences for the README: the default, the cheapest Pareto point and the peers."""
+    """The README block: the default, each preset, the cheapest Pareto point and the peers,
+    one row each."""
+    from jsph.config import PRESETS
     points = {p["name"]: p for p in result["points"]}
     d = points["default"]
+    rows = [("default (`configs/dam_break.toml`)", d)]
+    rows += [(f"`--preset {name}` ({', '.join(f'`{x}`' for x in PRESETS[name])})", p)
+             for name, p in preset_points(result).items()]
     cheap = min((points[n] for n in result["pareto"]), key=lambda p: p["wall_per_sim_s"])
-
-    def point(p):
-        return (f"{p['wall_per_sim_s']:.0f} s of stepping per simulated second, aligned front "
-                f"error {100 * p['front_error_aligned']:.1f} %, front speed "
-                f"{100 * p['front_speed_error']:+.1f} %")
-    text = (f"Default ({d['n_moving']} water particles, float32): {point(d)}; the cheapest "
-            f"setting on the Pareto front, {cheap['name']}: {point(cheap)}.")
-    peers = [p for p in result.get("peers", []) if p["status"] == "completed"]
-    if peers:
-        text += " Same scene, same machine: " + "; ".join(
-            f"{p['name']} {p['wall_per_sim_s']:.0f} s, {100 * p['front_error_aligned']:.1f} %"
-            for p in peers) + "."
-    return (text + f" Measured at commit {result['machine']['commit']} on "
-            f"{result['machine']['cpu_count']} CPUs; every point: docs/performance.md.\n")
+    if all(cheap is not p for _, p in rows):
+        rows.append((f"cheapest on the Pareto front: {cheap['name']}", cheap))
+    rows += [(p["name"], p) for p in result.get("peers", []) if p["status"] == "completed"]
+    lines = ["| setting | s per simulated s | vs default | steps | front error (aligned) | "
+             "front speed |", "|---|---|---|---|---|---|"]
+    for label, p in rows:
+        lines.append(f"| {label} | {p['wall_per_sim_s']:.1f} | "
+                     f"{d['wall_per_sim_s'] / p['wall_per_sim_s']:.2f}x | {p['steps']} | "
+                     f"{100 * p['front_error_aligned']:.1f} % | "
+                     f"{100 * p['front_speed_error']:+.1f} % |")
+    return ("\n".join(lines) + f"\n\nThe 1 s dam break ({d['n_moving']} water particles, "
+            "float32; the peers in their own settings), stepping time per simulated second "
+            "(compilation apart), front against Martin & Moyce aligned at the experiment's time "
+            f"origin. Commit {result['machine']['commit']}, {result['machine']['cpu_count']} "
+            "CPUs; every point: docs/performance.md.\n")
 
 
 def table(result) -> str:
@@ -279,7 +300,7 @@ def table(result) -> str:
             "the median of " + "-".join(str(r) for r in (repeats[0], repeats[-1])) + " runs")
     text = "\n".join(lines) + (
         f"\n\nThe dam break of `configs/dam_break.toml` to t = {result['t_end']:g} s, one factor "
-        f"changed at a time; stepping time is {runs} in one process per point (compilation apart), front errors against Martin & Moyce "
+        f"changed at a time, then combinations of the cheap ones; stepping time is {runs} in one process per point (compilation apart), front errors against Martin & Moyce "
         f"Table 2 aligned at the experiment's time origin. JAX {m['jax']} on {m['backend']} "
         f"({m['cpu_count']} CPUs), commit {m['commit']}. Written by `benchmarks/speed_accuracy.py` "
         "(`docs/speed_accuracy.json`, chart `docs/speed_accuracy.png`).")

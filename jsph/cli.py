@@ -42,6 +42,8 @@ def _parser():
     run.add_argument("config", nargs="?", default=None,
                      help="scene TOML file (see configs/); not with --resume")
     run.add_argument("--out", default=None, help="output folder (default runs/<config name>)")
+    run.add_argument("--preset", default=None, metavar="NAME",
+                     help="an accuracy preset applied before --set: " + _preset_help())
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a config value, e.g. --set physics.beta=0.9 (TOML syntax)")
     run.add_argument("--force", action="store_true",
@@ -53,6 +55,8 @@ def _parser():
     val = sub.add_parser("validate", help="compare a run (or a config, run first) with experiment")
     val.add_argument("target", help="a run folder (with summary.json) or a scene TOML file to run")
     val.add_argument("--out", default=None, help="output folder when TARGET is a config")
+    val.add_argument("--preset", default=None, metavar="NAME",
+                     help="an accuracy preset applied before --set: " + _preset_help())
     val.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="config override when TARGET is a config")
     val.add_argument("--force", action="store_true", help="overwrite an existing output folder")
@@ -62,6 +66,8 @@ def _parser():
     sw.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
                     help="a swept parameter and its values, e.g. --param c=1,2.65,4 (repeat for "
                          "a grid; names: " + ", ".join(_param_names()) + ")")
+    sw.add_argument("--preset", default=None, metavar="NAME",
+                     help="an accuracy preset applied before --set: " + _preset_help())
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value for every member (TOML syntax)")
     sw.add_argument("--out", default=None, help="output folder (default runs/<config name>_sweep)")
@@ -73,6 +79,8 @@ def _parser():
     cal = sub.add_parser("calibrate", help="fit the [calibrate] parameters by gradient (optax)")
     cal.add_argument("config", help="scene TOML file with a [calibrate] section "
                                     "(e.g. configs/calibrate_c.toml)")
+    cal.add_argument("--preset", default=None, metavar="NAME",
+                     help="an accuracy preset applied before --set: " + _preset_help())
     cal.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a config value, e.g. --set calibrate.iterations=20")
     cal.add_argument("--out", default=None,
@@ -80,6 +88,11 @@ def _parser():
     cal.add_argument("--force", action="store_true", help="replace an existing output folder")
     cal.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
+
+
+def _preset_help() -> str:
+    from .config import PRESETS
+    return "; ".join(f"{name} ({', '.join(sets)})" for name, sets in PRESETS.items())
 
 
 def _param_names():
@@ -127,7 +140,7 @@ def _fresh(args):
     from . import config as config_mod, io
     if args.config is None:
         raise UsageError("the CONFIG file is missing (or continue a run with --resume DIR)")
-    cfg = config_mod.load(args.config, args.set)
+    cfg = config_mod.load(args.config, args.set, preset=args.preset)
     out = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
     return cfg, io.prepare_run_dir(out, force=args.force), None
 
@@ -138,6 +151,9 @@ def _resumed(args):
         raise UsageError("--resume DIR runs DIR/config.toml; give no CONFIG")
     if args.out is not None:
         raise UsageError("--resume DIR writes into DIR; give no --out")
+    if args.preset is not None:
+        raise UsageError("--preset and --resume exclude each other: a run continues with the "
+                         "settings of its checkpoint")
     if args.force:
         raise UsageError("--force and --resume exclude each other: --force replaces a run, "
                          "--resume continues it")
@@ -201,8 +217,9 @@ def validate_command(args) -> int:
     """``jsph validate``: exit 0 if every target is met, 1 if one is not, 2 on bad input."""
     target = Path(args.target)
     if target.is_dir():
-        if args.set:
-            return _error(UsageError("--set applies only when validating a config file"))
+        if args.set or args.preset is not None:
+            return _error(UsageError("--set and --preset apply only when validating a config "
+                                     "file"))
         out = target
     else:
         args.config, args.resume = args.target, None
@@ -249,7 +266,7 @@ def sweep_command(args) -> int:
                              + ", ".join(_param_names()) + ")")
         if args.devices is not None and args.devices < 1:
             raise UsageError(f"--devices {args.devices}: must be >= 1")
-        cfg = config_mod.load(args.config, args.set)
+        cfg = config_mod.load(args.config, args.set, preset=args.preset)
         from . import batch
         size = len(batch.member_configs(cfg, values)[0])
         out = Path(args.out) if args.out else Path("runs") / f"{Path(args.config).stem}_sweep"
@@ -280,7 +297,7 @@ def calibrate_command(args) -> int:
     bad input (nothing written)."""
     from . import config as config_mod, io, run as run_mod
     try:
-        cfg = config_mod.load(args.config, args.set)
+        cfg = config_mod.load(args.config, args.set, preset=args.preset)
         config_mod.require_calibration(cfg)
         out = Path(args.out) if args.out else Path("runs") / f"{Path(args.config).stem}_calibrate"
         out = io.prepare_run_dir(out, force=args.force)

@@ -673,8 +673,29 @@ def _parse_toml(text: str, where: str) -> dict:
         raise ConfigError(f"{where}: malformed TOML ({err})") from None
 
 
-def load(path, overrides=()) -> Config:
-    """Read and validate a TOML config file, applying ``--set`` overrides."""
+#: named accuracy presets: each a list of ``--set`` overrides applied before the user's own
+#: (``jsph run CONFIG --preset NAME``, ``load(path, preset=NAME)``). Chosen from the Pareto
+#: front of ``benchmarks/speed_accuracy.py``, where each is a point of its own; what each
+#: costs and delivers is in the README (block ``presets``).
+PRESETS = {
+    "fast": ("time.courant=0.4", "solver.cg_tol=1e-4"),
+}
+
+
+def preset_overrides(name: str | None) -> tuple:
+    """The ``--set`` overrides of preset ``name`` (None: none); :class:`ConfigError` naming
+    the presets if there is no such preset."""
+    if name is None:
+        return ()
+    if name not in PRESETS:
+        raise ConfigError(f"preset {name!r}: no such preset; allowed: "
+                          + ", ".join(f"{k!r}" for k in PRESETS))
+    return PRESETS[name]
+
+
+def load(path, overrides=(), preset: str | None = None) -> Config:
+    """Read and validate a TOML config file, applying the overrides of ``preset``
+    (:data:`PRESETS`), then ``--set`` overrides (so a ``--set`` of the same key wins)."""
     path = Path(path)
     where = f"config file {str(path)!r}"
     if path.is_dir():
@@ -687,12 +708,14 @@ def load(path, overrides=()) -> Config:
         raise ConfigError(f"{where}: not UTF-8 text") from None
     except OSError as err:
         raise ConfigError(f"{where}: cannot be read ({err.strerror})") from None
-    return from_dict(apply_overrides(_parse_toml(text, where), overrides))
+    return from_dict(apply_overrides(_parse_toml(text, where),
+                                     (*preset_overrides(preset), *(overrides or ()))))
 
 
-def loads(text: str, overrides=()) -> Config:
-    """Validate TOML text, applying ``--set`` overrides (see :func:`load`)."""
-    return from_dict(apply_overrides(_parse_toml(text, "config"), overrides))
+def loads(text: str, overrides=(), preset: str | None = None) -> Config:
+    """Validate TOML text, applying a preset's and ``--set`` overrides (see :func:`load`)."""
+    return from_dict(apply_overrides(_parse_toml(text, "config"),
+                                     (*preset_overrides(preset), *(overrides or ()))))
 
 
 def at_spacing(config: Config, dx: float) -> Config:

@@ -55,14 +55,15 @@ def load_benchmark(name: str):
     return module
 
 
-def simulate_config(path=None, overrides=(), t_end=None, text=None):
-    """Build the scene of ``configs/PATH`` (or of TOML ``text``) with ``--set`` overrides and
-    run it to ``t_end`` (default: the config's): ``(scene, final, trajectory)``; a fault is
-    returned in ``trajectory.fault``, not raised."""
+def simulate_config(path=None, overrides=(), t_end=None, text=None, preset=None):
+    """Build the scene of ``configs/PATH`` (or of TOML ``text``) with a preset's and ``--set``
+    overrides and run it to ``t_end`` (default: the config's): ``(scene, final, trajectory)``;
+    a fault is returned in ``trajectory.fault``, not raised."""
     if text is not None:
-        cfg = config.loads(text, list(overrides))
+        cfg = config.loads(text, list(overrides), preset=preset)
     else:
-        cfg = config.load(ROOT / "configs" / (path or "dam_break.toml"), list(overrides))
+        cfg = config.load(ROOT / "configs" / (path or "dam_break.toml"), list(overrides),
+                          preset=preset)
     scene = scenes.build(cfg)
     final, traj = rollout.simulate(scene, t_end=t_end, progress=False, raise_on_fault=False)
     return scene, final, traj

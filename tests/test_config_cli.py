@@ -89,6 +89,23 @@ def test_override_and_resolved_config_roundtrip():
     assert again == cfg
 
 
+def test_a_preset_sets_its_keys_before_the_overrides():
+    path = ROOT / "configs" / "dam_break.toml"
+    default = jsph.load_config(path)
+    fast = jsph.load_config(path, preset="fast")
+    for text in config.PRESETS["fast"]:
+        section, key, value = config.parse_override(text)
+        assert getattr(getattr(fast, section), key) == value  # over the file's own value
+        assert getattr(getattr(default, section), key) != value
+    # everything else is the file's
+    assert fast.scene == default.scene and fast.physics == default.physics
+    # a --set of a preset's key wins over the preset
+    mine = jsph.load_config(path, ["time.courant=0.3"], preset="fast")
+    assert mine.time.courant == 0.3 and mine.solver.cg_tol == fast.solver.cg_tol
+    with pytest.raises(config.ConfigError, match="'fastest'.*allowed: 'fast'"):
+        jsph.load_config(path, preset="fastest")
+
+
 def test_shipped_configs_load_and_their_resolved_form_roundtrips():
     for path in sorted((ROOT / "configs").glob("*.toml")):
         cfg = jsph.load_config(path)
@@ -140,6 +157,25 @@ def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path):
     assert not out.exists()
     missing = _jsph("run", str(tmp_path / "nope.toml"), cwd=tmp_path)
     assert missing.returncode == 2 and "not found" in missing.stderr
+
+
+def test_cli_preset_is_applied_recorded_and_checked(tmp_path):
+    out = tmp_path / "fast"
+    res = _jsph("run", str(ROOT / "configs" / "dam_break.toml"), "--out", str(out),
+                "--preset", "fast", "--set", "time.t_end=0.02", "--set", "output.vtk=false",
+                "--set", "output.snapshot_times=[0.0]", "--no-progress", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    resolved = jsph.load_config(out / "config.toml")  # the run's own record of its settings
+    assert resolved == jsph.load_config(
+        ROOT / "configs" / "dam_break.toml",
+        ["time.t_end=0.02", "output.vtk=false", "output.snapshot_times=[0.0]"], preset="fast")
+    assert resolved.time.courant == 0.4
+    bad = _jsph("run", str(ROOT / "configs" / "dam_break.toml"), "--out", str(tmp_path / "x"),
+                "--preset", "turbo", cwd=tmp_path)
+    assert bad.returncode == 2 and "preset 'turbo'" in bad.stderr and "'fast'" in bad.stderr
+    assert not (tmp_path / "x").exists()
+    resumed = _jsph("run", "--resume", str(out), "--preset", "fast", cwd=tmp_path)
+    assert resumed.returncode == 2 and "--preset and --resume" in resumed.stderr
 
 
 def test_sediment_run_writes_phase_plots(tmp_path):
