@@ -1,6 +1,6 @@
 """Impact pressure on the downstream wall: the Buchner (2002) dam break, sensors P1 and P2.
 
-Usage: python benchmarks/impact_pressure.py [--h-over-dx 40 80] [--t-end 1.75]
+Usage: python benchmarks/impact_pressure.py [--h-over-dx 40 80] [--t-end 1.75] [--preset NAME]
                                             [--json docs/impact_pressure.json]
                                             [--doc docs/validation.md] [--render]
 
@@ -12,7 +12,9 @@ noise (std of P minus its 0.2-T running mean over T in [3, 5]); the targets grad
 H/dx >= 80, every other row is reported. Writes the JSON (with the probe series), the figure
 ``docs/impact_pressure.png`` (every resolution, the experiment and the delta-SPH curves of
 Marrone et al. 2011 and De Courcy et al. 2024) and the block ``impact-pressure`` of
-docs/validation.md. ``--render`` redraws figure and block from the JSON.
+docs/validation.md. ``--render`` redraws figure and block from the JSON. ``--preset NAME``
+runs the sensors with an accuracy preset into ``docs/impact_pressure_NAME.json`` only
+(compared with the default by ``benchmarks/presets.py``).
 
 ``--diagnose`` runs the diagnosis of the run-up plateau at H/dx = 40 to T = 3.8
 (:func:`diagnose`): one factor of the scheme at a time (:data:`VARIANTS`, the wall part
@@ -37,10 +39,11 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "dam_break_buchner.toml"
 
 
-def run(h_over_dx: int, t_end: float) -> dict:
+def run(h_over_dx: int, t_end: float, preset: str | None = None) -> dict:
     from jsph import config, probes, rollout, scenes, validation
     H = validation.BUCHNER_GEOMETRY["column_height"]
-    cfg = config.load(CONFIG, [f"scene.dx={H / h_over_dx!r}", f"time.t_end={t_end!r}"])
+    cfg = config.load(CONFIG, [f"scene.dx={H / h_over_dx!r}", f"time.t_end={t_end!r}"],
+                      preset=preset)
     scene = scenes.build(cfg)
     start = time.perf_counter()
     _, traj = rollout.simulate(scene, progress=True, raise_on_fault=False)
@@ -51,7 +54,7 @@ def run(h_over_dx: int, t_end: float) -> dict:
     stride = max(1, len(s["time"]) // 4000)  # keep the JSON small: about 4000 samples
     from jsph.io import revision
     return dict(h_over_dx=h_over_dx, dx=cfg.scene.dx, n_moving=scene.static.n_moving,
-                revision=revision(ROOT),
+                revision=revision(ROOT), preset=preset,
                 steps=traj.steps, t_reached=float(traj.final.time), completed=traj.completed,
                 fault=traj.fault_message or None, wall_time_s=traj.wall_time_s,
                 total_time_s=time.perf_counter() - start, rows=rows,
@@ -257,7 +260,16 @@ def main(argv=None):
     ap.add_argument("--doc", default=str(ROOT / "docs" / "validation.md"))
     ap.add_argument("--render", action="store_true")
     ap.add_argument("--diagnose", action="store_true")
+    ap.add_argument("--preset", default=None,
+                    help="run with an accuracy preset (jsph.config.PRESETS): the runs go to "
+                         "docs/impact_pressure_<preset>.json (or --json), and no figure or "
+                         "block of the default is written (benchmarks/presets.py compares them)")
     args = ap.parse_args(argv)
+    if args.preset is not None:
+        if args.render or args.diagnose:
+            raise SystemExit("--preset runs the sensors only (no --render, no --diagnose)")
+        if args.json == str(ROOT / "docs" / "impact_pressure.json"):
+            args.json = str(ROOT / "docs" / f"impact_pressure_{args.preset}.json")
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "benchmarks"))
     path = Path(args.json)
@@ -275,11 +287,13 @@ def main(argv=None):
         old = json.loads(path.read_text()) if path.exists() else {"runs": []}
         runs = {r["h_over_dx"]: r for r in old["runs"]}
         for n in args.h_over_dx:
-            runs[n] = run(n, args.t_end)
+            runs[n] = run(n, args.t_end, args.preset)
         result = {**old, "runs": [runs[k] for k in sorted(runs)],
                   "machine": f"JAX {jax.__version__} on {jax.default_backend()}, "
                              f"{os.cpu_count()} CPUs"}
         io.write_json(path, result)
+        if args.preset is not None:
+            return
     figure(result, path.with_suffix(".png"))
     from jsph.io import write_marker_block
     write_marker_block(args.doc, "impact-pressure", block(result))

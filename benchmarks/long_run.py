@@ -1,6 +1,7 @@
 """The long run: the dam break (configs/dam_break.toml) to t = 10 s, and what is left of it.
 
-Usage:  python benchmarks/long_run.py [--t-end 10] [--set KEY=VALUE ...] [--json docs/long_run.json]
+Usage:  python benchmarks/long_run.py [--t-end 10] [--set KEY=VALUE ...] [--preset NAME]
+                                      [--json docs/long_run.json]
                                       [--doc docs/stability.md] [--render]
 
 Runs the default dam break to ``--t-end`` (frames every 0.05 s) and measures, against the
@@ -28,6 +29,8 @@ at the impact comes from) and counts the close pairs at the worst and the last f
 are two particles at P = 0, side by side, and at what heights). Writes ``docs/long_run.json``,
 ``docs/long_run.png`` and the blocks ``long-run`` and ``long-run-diagnosis`` of
 docs/stability.md (``--render`` rewrites the figure and the blocks from the JSON).
+``--preset NAME`` runs with an accuracy preset into ``docs/long_run_NAME.json`` only (compared
+with the default by ``benchmarks/presets.py``).
 """
 from __future__ import annotations
 
@@ -82,7 +85,7 @@ def close_pairs(position: np.ndarray, pressure: np.ndarray, dx: float, below=0.3
                 heights_m=[float(0.5 * (position[i, 1] + position[j, 1])) for i, j in zip(a, b)])
 
 
-def energy_attribution(t_end: float, overrides: list[str]) -> list[dict]:
+def energy_attribution(t_end: float, overrides: list[str], preset=None) -> list[dict]:
     """The first impact with and without shifting: the largest rise of the total energy above
     its running minimum (E0) and when, and E/E0 at the end."""
     import jsph
@@ -90,7 +93,8 @@ def energy_attribution(t_end: float, overrides: list[str]) -> list[dict]:
     out = []
     for extra in ([], ["solver.shifting=0.0"]):
         cfg = config.load(CONFIG, [f"time.t_end={t_end!r}", "time.frame_interval=0.05",
-                                   "output.snapshot_times=[]", *overrides, *extra])
+                                   "output.snapshot_times=[]", *overrides, *extra],
+                          preset=preset)
         _, traj = jsph.simulate(scenes.build(cfg), progress=False, raise_on_fault=False)
         s = traj.series
         e = np.asarray(s["kinetic_energy"], float) + np.asarray(s["potential_energy"], float)
@@ -117,11 +121,12 @@ def sloshing_rates(cfg, scene) -> dict:
                 bed_layer_nu=2 * k * math.sqrt(nu * omega / 2) / math.sinh(2 * k * depth))
 
 
-def measure(t_end: float, overrides: list[str]) -> dict:
+def measure(t_end: float, overrides: list[str], preset: str | None = None) -> dict:
     import jsph
     from jsph import config, scenes
+    from jsph.io import revision
     cfg = config.load(CONFIG, [f"time.t_end={t_end!r}", "time.frame_interval=0.05",
-                               "output.snapshot_times=[]", *overrides])
+                               "output.snapshot_times=[]", *overrides], preset=preset)
     scene = scenes.build(cfg)
     clock = time.perf_counter()
     _, traj = jsph.simulate(scene, progress=True, raise_on_fault=False)
@@ -160,7 +165,9 @@ def measure(t_end: float, overrides: list[str]) -> dict:
     positions = np.asarray(frames["position"][:, :st.n_moving], float)
     stride = max(1, len(t) // 2000)
     return dict(
-        config=str(CONFIG.relative_to(ROOT)), overrides=overrides, t_end=t_end, dx=st.dx,
+        config=str(CONFIG.relative_to(ROOT)), overrides=overrides, preset=preset,
+        revision=revision(ROOT),
+        t_end=t_end, dx=st.dx,
         n_moving=st.n_moving, status="completed" if traj.completed and traj.fault == 0 else
         (traj.fault_message or "stopped"), t_reached=float(traj.final.time), steps=traj.steps,
         wall_time_s=wall, e0_J=e0, e_rest_J=e_rest,
@@ -179,7 +186,7 @@ def measure(t_end: float, overrides: list[str]) -> dict:
         sloshing_decay_rate=rate, viscous=rest,
         close_pairs_worst=close_pairs(positions[worst], pressures[worst], st.dx),
         close_pairs_end=close_pairs(positions[-1], pressures[-1], st.dx),
-        attribution=energy_attribution(ATTRIBUTION_T_END, overrides),
+        attribution=energy_attribution(ATTRIBUTION_T_END, overrides, preset),
         curves=dict(t=t[::stride], energy_above_rest=above[::stride], volume=vol[::stride],
                     frame_t=ft, closest_pair=dmin, **block_min(t, cp)))
 
@@ -310,9 +317,21 @@ def main(argv=None):
     ap.add_argument("--json", default=str(ROOT / "docs" / "long_run.json"))
     ap.add_argument("--doc", default=str(ROOT / "docs" / "stability.md"))
     ap.add_argument("--render", action="store_true")
+    ap.add_argument("--preset", default=None,
+                    help="run with an accuracy preset (jsph.config.PRESETS) into "
+                         "docs/long_run_<preset>.json (or --json) only: no block or figure of "
+                         "the default (benchmarks/presets.py compares them)")
     args = ap.parse_args(argv)
-    from jsph.io import refresh_block
+    from jsph.io import refresh_block, write_json
     json_path = Path(args.json)
+    if args.preset is not None:
+        if args.render:
+            raise SystemExit("--preset runs (no --render)")
+        if args.json == str(ROOT / "docs" / "long_run.json"):
+            json_path = ROOT / "docs" / f"long_run_{args.preset}.json"
+        write_json(json_path, measure(args.t_end, args.set, args.preset))
+        print(block(json.loads(json_path.read_text())))
+        return
     text = refresh_block(json_path, args.doc, "long-run", block,
                          None if args.render else lambda: measure(args.t_end, args.set))
     text += "\n\n" + refresh_block(json_path, args.doc, "long-run-diagnosis", diagnosis)
