@@ -6,8 +6,8 @@ from conftest import simulate_config
 from jsph import validation
 
 
-def _run(t_end, *overrides):
-    return simulate_config("dam_break.toml", overrides, t_end=t_end)
+def _run(t_end, *overrides, preset=None):
+    return simulate_config("dam_break.toml", overrides, t_end=t_end, preset=preset)
 
 
 def _assert_healthy(scene, final, traj):
@@ -27,8 +27,9 @@ def _assert_healthy(scene, final, traj):
 SPRAY_TARGET = 0.05
 
 
-def test_short_dam_break_is_stable_and_moves_like_the_experiment():
-    scene, final, traj = _run(0.1)
+@pytest.mark.parametrize("preset", [None, "fast"])
+def test_short_dam_break_is_stable_and_moves_like_the_experiment(preset):
+    scene, final, traj = _run(0.1, preset=preset)
     _assert_healthy(scene, final, traj)
     s = traj.series
     # the front advances monotonically and stays below Ritter's bound x = a + 2 t sqrt(g H)
@@ -52,6 +53,30 @@ def test_dam_break_one_second_dx_0008(dam_break_one_second):
     fraction sits at the target, and two builds that differ only in XLA's operation order gave
     a maximum of 4.8 % and 5.4 %; the 2 s run misses it clearly, next tests.)"""
     _assert_healthy(*dam_break_one_second)
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_fast_preset_keeps_the_default_front(dam_break_one_second):
+    """The claim of ``--preset fast`` (README, docs/performance.md): at the default's dx it
+    costs little front accuracy -- the validation metrics of the front against Martin & Moyce
+    within 0.5 % (aligned error, mean over T in [0.8, 3]) and 1.5 % (front speed) of the
+    default's -- and it runs healthy to 1 s in fewer than half the steps. (The larger step
+    slows the front by about 1 % at this dx, monotonically in the step: Courant 0.05, 0.2,
+    0.4 against 0.1 in the speed-accuracy chart; at dx = 0.004 m by a tenth of that.)"""
+    scene, final, traj = _run(1.0, preset="fast")
+    _assert_healthy(scene, final, traj)
+    d_scene, _, d_traj = dam_break_one_second
+    assert traj.steps < 0.5 * d_traj.steps
+    a = scene.geometry.column_width
+    metrics = []
+    for run in (traj, d_traj):
+        s = run.series
+        metrics.append((validation.aligned_front_error(s["time"], s["front"], a)["mean"],
+                        validation.front_speed_error(s["time"], s["front"], a)["error"]))
+    (fast_aligned, fast_speed), (default_aligned, default_speed) = metrics
+    assert abs(fast_aligned - default_aligned) <= 0.005, metrics
+    assert abs(fast_speed - default_speed) <= 0.015, metrics
 
 
 @pytest.fixture(scope="module")
