@@ -10,7 +10,9 @@ divergence-free source (``solver.source="divergence_free"``). Every variant runs
 ``N_STEPS`` (default 300) steps of the dam break from t = 0 under
 ``jsph.jit(rollout.unroll)``; the first call (compile + run) is reported separately and the
 run time is the median of ``REPEATS`` (default 3) further calls. Prints ms per step, CG
-iterations per step and the ratio to the first variant, writes them with the machine
+iterations per step and the ratio to the first variant (the lists sized as the scene
+sizes them, K shown; a row whose skin is too narrow for its step is run and marked as
+faulting, measured for its cost only; any other fault stops the benchmark), writes them with the machine
 (``platform``, CPU count, load average, JAX backend) to ``docs/step_cost.json`` and
 replaces the table between ``<!-- speed:start -->`` and ``<!-- speed:end -->`` in docs/performance.md
 (``--render`` rewrites the block from the JSON without running).
@@ -72,13 +74,17 @@ def time_unroll(static, particles, params, n_steps: int, repeats: int):
 
 def prepare(pkg, overrides, n_steps):
     """Build and compile one row: ``(run, scene, info)`` (info without the timing)."""
-    # a fixed-length unroll cannot re-allocate the neighbour list: give it room up front
-    scene = pkg.scenes.build(pkg.config.load(ROOT / "configs" / "dam_break.toml",
-                                             ["solver.neighbor_capacity=64", *overrides]))
+    # the lists as the scene sizes them (what a run uses: the 1 s dam break re-allocates
+    # none of them); a fixed-length unroll cannot re-allocate, so an overflow is a fault
+    scene = pkg.scenes.build(pkg.config.load(ROOT / "configs" / "dam_break.toml", overrides))
     run, first, records, word = compiled_unroll(pkg, scene.static, scene.particles,
                                                 scene.params, n_steps)
-    assert word == 0, f"{overrides}: fault word {word} ({pkg.rollout.describe_fault(word)})"
-    return run, scene, dict(first_call_s=first,
+    if word & ~pkg.rollout.FAULT_SKIN:
+        raise SystemExit(f"{overrides}: fault word {word} ({pkg.rollout.describe_fault(word)})")
+    # a skin fault is allowed and shown in the table: a row with a skin too narrow for its
+    # step is measured for its cost only (docs/performance.md says which and why)
+    return run, scene, dict(first_call_s=first, fault=pkg.rollout.describe_fault(word) if word else None,
+                            capacity=int(scene.static.capacity),
                             cg_per_step=float(np.mean(np.asarray(records["cg_iterations"]))),
                             n_particles=int(scene.static.n),
                             n_moving=int(scene.static.n_moving), dx=scene.geometry.dx,
@@ -118,6 +124,10 @@ def table(result) -> str:
         name = "default" if not r["variant"] else "`" + r["variant"].replace(",", "`, `") + "`"
         if r.get("code"):
             name += f", code of {r['code']}"
+        if r.get("capacity"):
+            name += f" (K = {r['capacity']})"
+        if r.get("fault"):
+            name += f" -- faults: {r['fault']}, cost only"
         lines.append(f"| {name} | {r['ms_per_step']:.1f} | {r['cg_per_step']:.1f} | "
                      f"{r['ratio']:.2f} |")
     first = rows[0]
