@@ -113,7 +113,8 @@ def comparison(preset: str) -> str:
         lines += ["| " + " | ".join(r) + " |" for r in rows]
         notes += note
     text = "\n".join(lines) + "\n\nWritten by `benchmarks/presets.py` from the studies' JSON (" \
-        + "; ".join(notes) + ")."
+        + "; ".join(notes) + "). The long run's and the sensors' wall times are single runs " \
+        "each, not interleaved, on a shared machine: compare their step counts."
     if missing:
         text += f" Not yet run with the preset: {', '.join(missing)}."
     return text + "\n"

@@ -674,9 +674,9 @@ def _parse_toml(text: str, where: str) -> dict:
 
 
 #: named accuracy presets: each a list of ``--set`` overrides applied before the user's own
-#: (``jsph run CONFIG --preset NAME``, ``load(path, preset=NAME)``). Chosen from the Pareto
-#: front of ``benchmarks/speed_accuracy.py``, where each is a point of its own; what each
-#: costs and delivers is in the README (block ``presets``).
+#: (``jsph run CONFIG --preset NAME``, ``load(path, preset=NAME)``). Chosen from the chart of
+#: ``benchmarks/speed_accuracy.py``, where each is a point of its own; what each costs and
+#: delivers is in the README (block ``speed-accuracy``) and docs/performance.md.
 PRESETS = {
     "fast": ("time.courant=0.4", "solver.cg_tol=1e-4"),
 }

@@ -1,6 +1,6 @@
 """A run written to a directory: the glue between config, scene, rollout, io and plotting.
 
-``run_to_directory(config, out)`` writes (README, "Output files"):
+``run_to_directory(config, out)`` writes (docs/output.md):
 
 * ``config.toml`` -- the resolved configuration (every default filled in);
 * ``frames.npz`` -- ``t [F]``, ``position [F,N,2]``, ``velocity [F,N,2]``, ``pressure [F,N]``,
@@ -30,7 +30,7 @@ FRAME_WRITE_INTERVAL_S = 2.0  # rewrite frames.npz at most this often (and alway
 
 
 def summarise(scene, traj, *, t_requested) -> dict:
-    """summary.json content from a trajectory (see README, 'Output files')."""
+    """summary.json content from a trajectory (see docs/output.md)."""
     s = traj.series
     frames_t = np.asarray(traj.frames["t"])
     have = len(s.get("time", [])) > 0
