@@ -199,13 +199,31 @@ def estimate_capacity(position, *, n_rows: int, cutoff: float, margin: float = 1
 
 def pair_counts(rows, targets, cutoff: float):
     """Host-side count of ``targets`` [T, 2] within ``cutoff`` of each of ``rows`` [R, 2]
-    (numpy, in blocks of 512 rows), [R] int."""
+    (numpy), [R] int: the same strict test ``|r - t|^2 < cutoff^2`` in float64 as a brute
+    force, on the candidates of the 3 x 3 cells of side ``cutoff`` around each row (targets
+    sorted by cell once), so it costs O(R + T) rather than O(R T): a scene of 100k
+    particles is sized in seconds."""
     rows, targets = np.asarray(rows, np.float64), np.asarray(targets, np.float64)
-    counts = [np.zeros(0, int)]
-    for start in range(0, len(rows), 512):
-        d = rows[start:start + 512, None, :] - targets[None, :, :]
-        counts.append(((d**2).sum(-1) < cutoff**2).sum(1))
-    return np.concatenate(counts)
+    counts = np.zeros(len(rows), int)
+    if len(rows) == 0 or len(targets) == 0:
+        return counts
+    lo = np.minimum(rows.min(axis=0), targets.min(axis=0))
+    cell_t = np.floor((targets - lo) / cutoff).astype(np.int64)
+    cell_r = np.floor((rows - lo) / cutoff).astype(np.int64)
+    stride = int(max(cell_t[:, 1].max(), cell_r[:, 1].max())) + 3  # y cells, with a ring
+    key_t = (cell_t[:, 0] + 1) * stride + cell_t[:, 1] + 1
+    order = np.argsort(key_t, kind="stable")
+    keys, points = key_t[order], targets[order]
+    for ox in (-1, 0, 1):
+        for oy in (-1, 0, 1):
+            key_r = (cell_r[:, 0] + 1 + ox) * stride + cell_r[:, 1] + 1 + oy
+            start = np.searchsorted(keys, key_r, side="left")
+            occupancy = np.searchsorted(keys, key_r, side="right") - start
+            for j in range(int(occupancy.max(initial=0))):  # the j-th target of the cell
+                has = np.nonzero(occupancy > j)[0]
+                d = rows[has] - points[start[has] + j]
+                counts[has] += (d**2).sum(-1) < cutoff**2
+    return counts
 
 
 def brute_force(position, *, n_rows: int, cutoff: float):

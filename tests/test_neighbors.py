@@ -352,3 +352,21 @@ def test_estimate_capacity():
     assert cap >= 1.4 * k_max and cap < 1.4 * k_max + 8
     assert math.isclose(neighbors.estimate_capacity(pos, n_rows=len(pos), cutoff=cutoff,
                                                     margin=1.0, multiple=1), k_max)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_pair_counts_match_the_brute_force_count(seed):
+    """The cell-binned host count (used to size every list of a scene) against all pairs:
+    clustered, lattice (pairs at exactly the cutoff, which the strict test excludes) and a
+    few far-off rows and targets."""
+    rng = np.random.default_rng(seed)
+    cutoff = 0.03
+    lattice = np.stack(np.meshgrid(np.arange(12), np.arange(9)), -1).reshape(-1, 2) * 0.01
+    targets = np.concatenate([clustered_set(seed=seed), lattice, rng.uniform(-1.0, 2.0, (20, 2))])
+    rows = np.concatenate([targets[::3], rng.uniform(-0.5, 1.5, (50, 2))])
+    d2 = ((rows[:, None, :] - targets[None, :, :]) ** 2).sum(-1)
+    expected = (d2 < cutoff**2).sum(1)
+    got = neighbors.pair_counts(rows, targets, cutoff)
+    np.testing.assert_array_equal(got, expected)
+    assert expected.max() > 10  # the case has dense rows, not only empty ones
+    assert neighbors.pair_counts(rows[:0], targets, cutoff).shape == (0,)
