@@ -11,8 +11,8 @@ divergence-free source (``solver.source="divergence_free"``). Every variant runs
 ``jsph.jit(rollout.unroll)``; the first call (compile + run) is reported separately and the
 run time is the median of ``REPEATS`` (default 3) further calls. Prints ms per step, CG
 iterations per step and the ratio to the first variant (the lists sized as the scene
-sizes them, K shown; a row whose skin is too narrow for its step is run and marked as
-faulting, measured for its cost only; any other fault stops the benchmark), writes them with the machine
+sizes them, K shown; a row that sets ``solver.skin`` too narrow for its step is run and
+marked as faulting, measured for its cost only; any other fault stops the benchmark), writes them with the machine
 (``platform``, CPU count, load average, JAX backend) to ``docs/step_cost.json`` and
 replaces the table between ``<!-- speed:start -->`` and ``<!-- speed:end -->`` in docs/performance.md
 (``--render`` rewrites the block from the JSON without running).
@@ -79,10 +79,11 @@ def prepare(pkg, overrides, n_steps):
     scene = pkg.scenes.build(pkg.config.load(ROOT / "configs" / "dam_break.toml", overrides))
     run, first, records, word = compiled_unroll(pkg, scene.static, scene.particles,
                                                 scene.params, n_steps)
-    if word & ~pkg.rollout.FAULT_SKIN:
+    # a skin fault is allowed only on a row that sets the skin itself, and is shown in the
+    # table: a skin too narrow for the step, measured for its cost only (docs/performance.md)
+    allowed = pkg.rollout.FAULT_SKIN if any(o.startswith("solver.skin=") for o in overrides) else 0
+    if word & ~allowed:
         raise SystemExit(f"{overrides}: fault word {word} ({pkg.rollout.describe_fault(word)})")
-    # a skin fault is allowed and shown in the table: a row with a skin too narrow for its
-    # step is measured for its cost only (docs/performance.md says which and why)
     return run, scene, dict(first_call_s=first, fault=pkg.rollout.describe_fault(word) if word else None,
                             capacity=int(scene.static.capacity),
                             cg_per_step=float(np.mean(np.asarray(records["cg_iterations"]))),

@@ -357,8 +357,8 @@ def test_estimate_capacity():
 @pytest.mark.parametrize("seed", [0, 1])
 def test_pair_counts_match_the_brute_force_count(seed):
     """The cell-binned host count (used to size every list of a scene) against all pairs:
-    clustered, lattice (pairs at exactly the cutoff, which the strict test excludes) and a
-    few far-off rows and targets."""
+    clustered, lattice (pairs at the cutoff, where the strict test decides, and the same
+    float64 arithmetic must decide alike) and a few far-off rows and targets."""
     rng = np.random.default_rng(seed)
     cutoff = 0.03
     lattice = np.stack(np.meshgrid(np.arange(12), np.arange(9)), -1).reshape(-1, 2) * 0.01
