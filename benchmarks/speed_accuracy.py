@@ -25,6 +25,7 @@ front error, the Pareto front marked), a summary (the default, each accuracy pre
 ``jsph.config.PRESETS`` -- the point with the preset's overrides --, the cheapest Pareto point,
 the peers) to the README block ``speed-accuracy`` and every point to the block ``speed-accuracy-points`` of docs/performance.md. ``--scaling`` adds the cost per particle per CG iteration (the PPE
 matvec, the unit of the solve) for tanks of 1k to 100k+ particles (``scaling`` in the JSON,
+``scaling_machine`` the machine and commit it ran on,
 ``docs/matvec_scaling.png``). ``--render`` redraws chart and README block from the JSON.
 """
 from __future__ import annotations
@@ -315,7 +316,9 @@ def table(result) -> str:
         rows_s = result["scaling"]
         text += (" PPE matvec per particle: " + ", ".join(
             f"{r['ns_per_particle']:.0f} ns at {r['n_moving']}" for r in rows_s)
-            + " water particles (`docs/matvec_scaling.png`).")
+            + " water particles (`docs/matvec_scaling.png`"
+            + (f", commit {result['scaling_machine']['commit']}" if result.get("scaling_machine")
+               else "") + ").")
     return text + "\n"
 
 
@@ -366,6 +369,7 @@ def main():
             path.write_text(json.dumps(result, indent=2))
         if args.scaling:
             result["scaling"] = scaling(args.scaling_sizes)
+            result["scaling_machine"] = machine()
             path.write_text(json.dumps(result, indent=2))
     result["pareto"] = pareto(result["points"])
     chart(result, path.with_suffix(".png"))
