@@ -2,6 +2,7 @@
 
 Usage: python benchmarks/step_ladder.py [--dx 0.008 0.004 ...] [--steps 20] [--repeats 2]
                                         [--budget-s 480] [--json docs/step_ladder.json]
+                                        [--doc docs/performance.md] [--render]
 
 For each dx, ``configs/dam_break.toml`` at that spacing (648 water particles at 0.008 m,
 about 1.04 million at 0.0002 m) runs ``--steps`` steps from rest under
@@ -12,6 +13,9 @@ particle per step and per particle per CG iteration, and the peak memory (the de
 ``peak_bytes_in_use`` where it reports one, else the process's resident set). The ladder
 stops before a rung whose projected cost (the last rung's, scaled by N^1.5 for the
 growing CG count) would overrun ``--budget-s``. ``benchmarks/gpu.sh`` runs it on a GPU.
+Each rung also records the run's memory (:func:`run_memory`: XLA's account of the compiled
+rollout chunk, bytes per particle); ``--doc`` writes the table to a Markdown block
+``step-ladder`` (the CPU ladder of docs/performance.md).
 """
 from __future__ import annotations
 
@@ -33,6 +37,24 @@ def peak_memory_mb(device) -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def run_memory(static, particles, params, buffer_steps: int = 256) -> dict:
+    """What a run holds on the device, from XLA's ``memory_analysis()`` of the compiled
+    rollout chunk that ``jsph.simulate`` calls (``buffer_steps`` records, its default):
+    arguments (state and parameters), outputs and temporary buffers, MB. Unlike the process's
+    resident set it leaves out the JAX runtime and the compiler, so it is the part that
+    grows with the particle count."""
+    import jax.numpy as jnp
+
+    from jsph import rollout
+    compiled = rollout.make_chunk(static, buffer_steps).lower(
+        particles, params, jnp.asarray(1.0, particles.time.dtype)).compile()
+    m = compiled.memory_analysis()
+    parts = dict(run_argument_mb=m.argument_size_in_bytes / 1e6,
+                 run_output_mb=m.output_size_in_bytes / 1e6,
+                 run_temp_mb=m.temp_size_in_bytes / 1e6)
+    return dict(parts, run_mb=sum(parts.values()))
+
+
 def rung(dx: float, steps: int, repeats: int) -> dict:
     import jax
     import numpy as np
@@ -44,14 +66,40 @@ def rung(dx: float, steps: int, repeats: int) -> dict:
     st = st.replace(capacity=max(st.capacity, 56))  # unroll cannot grow it: room up front
     first, median, records, word = time_unroll(st, scene.particles, scene.params, steps, repeats)
     per_step = median / steps
+    memory = run_memory(st, scene.particles, scene.params)
     cg = float(np.mean(np.asarray(records["cg_iterations"])))
     m = st.n_moving
     return dict(dx=dx, n_particles=st.n, n_moving=m, steps=steps, capacity=st.capacity,
                 first_call_s=first, ms_per_step=1e3 * per_step, cg_per_step=cg,
                 ns_per_particle_step=1e9 * per_step / m,
                 ns_per_particle_cg_iteration=1e9 * per_step / m / max(cg, 1.0),
-                peak_memory_mb=peak_memory_mb(jax.devices()[0]), fault=word,
+                peak_memory_mb=peak_memory_mb(jax.devices()[0]), **memory,
+                run_bytes_per_particle=1e6 * memory["run_mb"] / st.n, fault=word,
                 fault_message=rollout.describe_fault(word) if word else None)
+
+
+def table(result) -> str:
+    """The ladder as the block ``step-ladder`` of docs/performance.md."""
+    m = result.get("machine", {})
+    lines = ["| dx (m) | water particles | all particles | K | ms per step | CG it. per step "
+             "| ns per particle per CG it. | run memory MB | bytes per particle, walls included |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in result["rungs"]:
+        lines.append(f"| {r['dx']:g} | {r['n_moving']} | {r['n_particles']} | {r['capacity']} | "
+                     f"{r['ms_per_step']:.1f} | {r['cg_per_step']:.1f} | "
+                     f"{r['ns_per_particle_cg_iteration']:.0f} | {r['run_mb']:.1f} | "
+                     f"{r['run_bytes_per_particle']:.0f} |"
+                     + (f" fault: {r['fault_message']}" if r.get("fault") else ""))
+    return "\n".join(lines) + (
+        f"\n\n`configs/dam_break.toml` at each dx, {result['steps']} steps from rest, median of "
+        f"{result['repeats']} calls after the compiling one. Run memory: arguments, outputs and "
+        "temporary buffers of the compiled rollout chunk that `jsph.simulate` calls "
+        "(XLA's `memory_analysis()`), without the JAX runtime and the compiler that set the "
+        "process's resident set (largest here "
+        f"{max(r['peak_memory_mb'] for r in result['rungs']):.0f} MB). JAX {result['jax']} on "
+        f"{result['backend']} ({result['device']}, {m.get('cpu_count')} CPUs), commit "
+        f"{m.get('commit')}. Written by `benchmarks/step_ladder.py --doc` "
+        "(`docs/step_ladder.json`).\n")
 
 
 def main(argv=None):
@@ -61,10 +109,19 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--budget-s", type=float, default=480.0)
     ap.add_argument("--json", default=str(ROOT / "docs" / "step_ladder.json"))
+    ap.add_argument("--doc", default=None,
+                    help="also write the table to this Markdown file's block step-ladder")
+    ap.add_argument("--render", action="store_true", help="rewrite --doc from --json; run nothing")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import jax
+
+    from jsph.io import write_marker_block
+    from step_cost import machine
+    if args.render:
+        write_marker_block(Path(args.doc), "step-ladder", table(json.loads(Path(args.json).read_text())))
+        return
     began, rows = time.perf_counter(), []
     for dx in sorted(args.dx, reverse=True):
         if rows:
@@ -80,11 +137,15 @@ def main(argv=None):
         r = rows[-1]
         print(f"dx = {dx}: N = {r['n_moving']}, {r['ms_per_step']:.2f} ms/step, CG "
               f"{r['cg_per_step']:.1f}, {r['ns_per_particle_cg_iteration']:.1f} ns per particle "
-              f"per CG iteration, peak {r['peak_memory_mb']:.0f} MB"
+              f"per CG iteration, peak {r['peak_memory_mb']:.0f} MB, run {r['run_mb']:.1f} MB "
+              f"({r['run_bytes_per_particle']:.0f} B per particle)"
               + (f", FAULT {r['fault_message']}" if r["fault"] else ""), flush=True)
-        Path(args.json).write_text(json.dumps(dict(
-            device=str(jax.devices()[0].device_kind), backend=jax.default_backend(),
-            jax=jax.__version__, steps=args.steps, rungs=rows), indent=2))
+        result = dict(device=str(jax.devices()[0].device_kind), backend=jax.default_backend(),
+                      jax=jax.__version__, steps=args.steps, repeats=args.repeats,
+                      machine=machine(), rungs=rows)
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    if args.doc and rows:
+        write_marker_block(Path(args.doc), "step-ladder", table(result))
 
 
 if __name__ == "__main__":
