@@ -14,7 +14,8 @@ particle per step and per particle per CG iteration, and the peak memory (the de
 stops before a rung whose projected cost (the last rung's, scaled by N^1.5 for the
 growing CG count) would overrun ``--budget-s``. ``benchmarks/gpu.sh`` runs it on a GPU.
 Each rung also records the run's memory (:func:`run_memory`: XLA's account of the compiled
-rollout chunk, bytes per particle); ``--doc`` writes the table to a Markdown block
+rollout chunk, bytes per water particle: the water rows' [M, K] pair arrays dominate it);
+``--doc`` writes the table to a Markdown block
 ``step-ladder`` (the CPU ladder of docs/performance.md).
 """
 from __future__ import annotations
@@ -74,7 +75,7 @@ def rung(dx: float, steps: int, repeats: int) -> dict:
                 ns_per_particle_step=1e9 * per_step / m,
                 ns_per_particle_cg_iteration=1e9 * per_step / m / max(cg, 1.0),
                 peak_memory_mb=peak_memory_mb(jax.devices()[0]), **memory,
-                run_bytes_per_particle=1e6 * memory["run_mb"] / st.n, fault=word,
+                run_bytes_per_particle=1e6 * memory["run_mb"] / m, fault=word,
                 fault_message=rollout.describe_fault(word) if word else None)
 
 
@@ -82,13 +83,13 @@ def table(result) -> str:
     """The ladder as the block ``step-ladder`` of docs/performance.md."""
     m = result.get("machine", {})
     lines = ["| dx (m) | water particles | all particles | K | ms per step | CG it. per step "
-             "| ns per particle per CG it. | run memory MB | bytes per particle, walls included |",
+             "| ns per particle per CG it. | run memory MB | bytes per water particle |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in result["rungs"]:
         lines.append(f"| {r['dx']:g} | {r['n_moving']} | {r['n_particles']} | {r['capacity']} | "
                      f"{r['ms_per_step']:.1f} | {r['cg_per_step']:.1f} | "
                      f"{r['ns_per_particle_cg_iteration']:.0f} | {r['run_mb']:.1f} | "
-                     f"{r['run_bytes_per_particle']:.0f} |"
+                     f"{1e6 * r['run_mb'] / r['n_moving']:.0f} |"
                      + (f" fault: {r['fault_message']}" if r.get("fault") else ""))
     return "\n".join(lines) + (
         f"\n\n`configs/dam_break.toml` at each dx, {result['steps']} steps from rest, median of "
@@ -138,7 +139,7 @@ def main(argv=None):
         print(f"dx = {dx}: N = {r['n_moving']}, {r['ms_per_step']:.2f} ms/step, CG "
               f"{r['cg_per_step']:.1f}, {r['ns_per_particle_cg_iteration']:.1f} ns per particle "
               f"per CG iteration, peak {r['peak_memory_mb']:.0f} MB, run {r['run_mb']:.1f} MB "
-              f"({r['run_bytes_per_particle']:.0f} B per particle)"
+              f"({r['run_bytes_per_particle']:.0f} B per water particle)"
               + (f", FAULT {r['fault_message']}" if r["fault"] else ""), flush=True)
         result = dict(device=str(jax.devices()[0].device_kind), backend=jax.default_backend(),
                       jax=jax.__version__, steps=args.steps, repeats=args.repeats,
