@@ -67,6 +67,9 @@ POINTS = {
                                          "time.courant=0.4", "solver.cg_tol=1e-4"],
     "dx=0.004,courant=0.4,cg_tol=1e-4": ["scene.dx=0.004", "time.courant=0.4",
                                          "solver.cg_tol=1e-4"],
+    "dx=0.002": ["scene.dx=0.002"],
+    "dx=0.002,courant=0.4,cg_tol=1e-4": ["scene.dx=0.002", "time.courant=0.4",
+                                         "solver.cg_tol=1e-4"],
 }
 QUICK = ["default", "dx=0.016", "cg_tol=1e-4"]
 
