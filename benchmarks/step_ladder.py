@@ -47,13 +47,15 @@ def run_memory(static, particles, params, buffer_steps: int = 256) -> dict:
     import jax.numpy as jnp
 
     from jsph import rollout
+    start = time.perf_counter()
     compiled = rollout.make_chunk(static, buffer_steps).lower(
         particles, params, jnp.asarray(1.0, particles.time.dtype)).compile()
     m = compiled.memory_analysis()
     parts = dict(run_argument_mb=m.argument_size_in_bytes / 1e6,
                  run_output_mb=m.output_size_in_bytes / 1e6,
                  run_temp_mb=m.temp_size_in_bytes / 1e6)
-    return dict(parts, run_mb=sum(parts.values()))
+    return dict(parts, run_mb=sum(parts.values()),
+                memory_compile_s=time.perf_counter() - start)
 
 
 def rung(dx: float, steps: int, repeats: int) -> dict:
@@ -114,6 +116,8 @@ def main(argv=None):
                     help="also write the table to this Markdown file's block step-ladder")
     ap.add_argument("--render", action="store_true", help="rewrite --doc from --json; run nothing")
     args = ap.parse_args(argv)
+    if args.render and not args.doc:
+        ap.error("--render rewrites the block of --doc: give --doc")
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import jax
@@ -128,8 +132,8 @@ def main(argv=None):
         if rows:
             last = rows[-1]
             scale = (last["dx"] / dx) ** 3  # N ~ dx^-2, CG iterations ~ dx^-1
-            cost = last["first_call_s"] + (args.repeats * last["ms_per_step"] * args.steps / 1e3
-                                           ) * scale
+            cost = (last["first_call_s"] + last["memory_compile_s"]
+                    + args.repeats * last["ms_per_step"] * args.steps / 1e3 * scale)
             if time.perf_counter() - began + cost > args.budget_s:
                 print(f"stop before dx = {dx}: projected {cost:.0f} s would pass the budget",
                       flush=True)
