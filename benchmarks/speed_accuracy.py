@@ -271,8 +271,18 @@ def readme_summary(result) -> str:
     return ("\n".join(lines) + f"\n\nThe 1 s dam break ({d['n_moving']} water particles, "
             "float32; the peers in their own settings), stepping time per simulated second "
             "(compilation apart), front against Martin & Moyce aligned at the experiment's time "
-            f"origin. Commit {result['machine']['commit']}, {result['machine']['cpu_count']} "
-            "CPUs; every point: docs/performance.md.\n")
+            f"origin. Commit {commits([p for _, p in rows if any(p is q for q in result['points'])])}, "
+            f"{result['machine']['cpu_count']} CPUs; every point: docs/performance.md.\n")
+
+
+def commits(points) -> str:
+    """The commits the points were measured at (each point records its own), most points
+    first: ``"abc123 (19 points), def456 (2 points)"``."""
+    count: dict = {}
+    for p in points:
+        count[p.get("commit")] = count.get(p.get("commit"), 0) + 1
+    return ", ".join(f"{c or 'not recorded'} ({n} point{'s' if n > 1 else ''})"
+                     for c, n in sorted(count.items(), key=lambda kv: -kv[1]))
 
 
 def table(result) -> str:
@@ -306,7 +316,7 @@ def table(result) -> str:
         f"\n\nThe dam break of `configs/dam_break.toml` to t = {result['t_end']:g} s, one factor "
         f"changed at a time, then combinations of the cheap ones; stepping time is {runs} in one process per point (compilation apart), front errors against Martin & Moyce "
         f"Table 2 aligned at the experiment's time origin. JAX {m['jax']} on {m['backend']} "
-        f"({m['cpu_count']} CPUs), commit {m['commit']}. Written by `benchmarks/speed_accuracy.py` "
+        f"({m['cpu_count']} CPUs), commit {commits(result['points'])}. Written by `benchmarks/speed_accuracy.py` "
         "(`docs/speed_accuracy.json`, chart `docs/speed_accuracy.png`).")
     if result.get("peers"):
         text += (" PySPH rows (`benchmarks/peers/run_peers.py`, serial, float64, its own example "
@@ -359,7 +369,7 @@ def main():
             line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")]
             if proc.returncode or not line:
                 raise SystemExit(f"point {name} failed:\n{proc.stderr[-3000:]}")
-            old[name] = json.loads(line[0][7:])
+            old[name] = dict(json.loads(line[0][7:]), commit=machine()["commit"])
             p = old[name]
             print(f"{name:28s} {p['status']:10s} {p['wall_per_sim_s']:7.1f} s/s  compile "
                   f"{p['compile_s']:5.1f} s  steps {p['steps']:5d}  CG {p['cg_mean']:5.1f}  "
