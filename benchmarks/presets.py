@@ -51,7 +51,8 @@ def _chart_rows(chart, preset: str) -> tuple[list, list]:
             row("front speed against Table 2", "front_speed_error", lambda v: f"{100 * v:+.2f} %"),
             row("column height against Table 6 (mean abs.)", "height_error",
                 lambda v: f"{v:.4f}")]
-    return rows, [f"chart: commit {chart['machine']['commit']}"]
+    return rows, [f"chart: commits {d.get('commit', chart['machine']['commit'])} / "
+                  f"{p.get('commit', chart['machine']['commit'])}"]
 
 
 def _long_rows(default, preset) -> tuple[list, list]:
