@@ -77,7 +77,7 @@ def rung(dx: float, steps: int, repeats: int) -> dict:
                 ns_per_particle_step=1e9 * per_step / m,
                 ns_per_particle_cg_iteration=1e9 * per_step / m / max(cg, 1.0),
                 peak_memory_mb=peak_memory_mb(jax.devices()[0]), **memory,
-                run_bytes_per_particle=1e6 * memory["run_mb"] / m, fault=word,
+                run_bytes_per_water_particle=1e6 * memory["run_mb"] / m, fault=word,
                 fault_message=rollout.describe_fault(word) if word else None)
 
 
@@ -91,7 +91,7 @@ def table(result) -> str:
         lines.append(f"| {r['dx']:g} | {r['n_moving']} | {r['n_particles']} | {r['capacity']} | "
                      f"{r['ms_per_step']:.1f} | {r['cg_per_step']:.1f} | "
                      f"{r['ns_per_particle_cg_iteration']:.0f} | {r['run_mb']:.1f} | "
-                     f"{1e6 * r['run_mb'] / r['n_moving']:.0f} |"
+                     f"{r['run_bytes_per_water_particle']:.0f} |"
                      + (f" fault: {r['fault_message']}" if r.get("fault") else ""))
     return "\n".join(lines) + (
         f"\n\n`configs/dam_break.toml` at each dx, {result['steps']} steps from rest, median of "
@@ -143,7 +143,7 @@ def main(argv=None):
         print(f"dx = {dx}: N = {r['n_moving']}, {r['ms_per_step']:.2f} ms/step, CG "
               f"{r['cg_per_step']:.1f}, {r['ns_per_particle_cg_iteration']:.1f} ns per particle "
               f"per CG iteration, peak {r['peak_memory_mb']:.0f} MB, run {r['run_mb']:.1f} MB "
-              f"({r['run_bytes_per_particle']:.0f} B per water particle)"
+              f"({r['run_bytes_per_water_particle']:.0f} B per water particle)"
               + (f", FAULT {r['fault_message']}" if r["fault"] else ""), flush=True)
         result = dict(device=str(jax.devices()[0].device_kind), backend=jax.default_backend(),
                       jax=jax.__version__, steps=args.steps, repeats=args.repeats,

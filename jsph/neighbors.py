@@ -190,7 +190,8 @@ def build(position, *, n_rows: int, cutoff: float, grid: Grid, capacity: int,
 
 def estimate_capacity(position, *, n_rows: int, cutoff: float, margin: float = 1.4,
                       multiple: int = 8) -> int:
-    """Host-side capacity estimate: max brute-force count times ``margin``, rounded up."""
+    """Host-side capacity estimate: the largest exact count (:func:`pair_counts`) times
+    ``margin``, rounded up to ``multiple``."""
     pos = np.asarray(position, dtype=np.float64)
     counts = pair_counts(pos[:n_rows], pos, cutoff) - 1  # less the particle itself
     k = int(np.max(counts)) if counts.size else 0

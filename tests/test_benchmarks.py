@@ -20,7 +20,7 @@ def test_step_ladder_runs_a_rung_and_accounts_its_memory(tmp_path):
     (rung,) = json.loads(out.read_text())["rungs"]
     assert rung["fault"] == 0 and rung["cg_per_step"] > 1
     array_bytes = 4 * rung["capacity"]  # one float32 [M, K] array, per water particle
-    assert 4 * array_bytes <= rung["run_bytes_per_particle"] <= 100 * array_bytes, rung
+    assert 4 * array_bytes <= rung["run_bytes_per_water_particle"] <= 100 * array_bytes, rung
     assert "| 0.016 | 162 |" in doc.read_text()
 
 
