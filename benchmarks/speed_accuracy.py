@@ -49,29 +49,27 @@ POINTS = {
     "default": [],
     "dx=0.016": ["scene.dx=0.016", "scene.tank_width=0.576"],
     "dx=0.004": ["scene.dx=0.004"],
+    "dx=0.002": ["scene.dx=0.002"],
     "float64": ['solver.dtype="float64"'],
     "cg_tol=1e-3": ["solver.cg_tol=1e-3"],
-    "cg_tol=1e-4": ["solver.cg_tol=1e-4"],
     "cg_tol=1e-5": ["solver.cg_tol=1e-5"],
+    "cg_tol=1e-6": ["solver.cg_tol=1e-6"],
     "cg_tol=1e-8": ['solver.dtype="float64"', "solver.cg_tol=1e-8"],
     "source=density_invariant": ['solver.source="density_invariant"'],
     "source=divergence_free": ['solver.source="divergence_free"'],
     "courant=0.05": ["time.courant=0.05"],
     "courant=0.2": ["time.courant=0.2"],
-    "dx=0.016,cg_tol=1e-4": ["scene.dx=0.016", "scene.tank_width=0.576", "solver.cg_tol=1e-4"],
-    "dx=0.004,cg_tol=1e-4": ["scene.dx=0.004", "solver.cg_tol=1e-4"],
     "courant=0.4": ["time.courant=0.4"],
-    "courant=0.2,cg_tol=1e-4": ["time.courant=0.2", "solver.cg_tol=1e-4"],
-    "courant=0.4,cg_tol=1e-4": ["time.courant=0.4", "solver.cg_tol=1e-4"],
-    "dx=0.016,courant=0.4,cg_tol=1e-4": ["scene.dx=0.016", "scene.tank_width=0.576",
-                                         "time.courant=0.4", "solver.cg_tol=1e-4"],
-    "dx=0.004,courant=0.4,cg_tol=1e-4": ["scene.dx=0.004", "time.courant=0.4",
-                                         "solver.cg_tol=1e-4"],
-    "dx=0.002": ["scene.dx=0.002"],
-    "dx=0.002,courant=0.4,cg_tol=1e-4": ["scene.dx=0.002", "time.courant=0.4",
-                                         "solver.cg_tol=1e-4"],
+    # the tolerance the default had until the chart moved it (cg_tol 1e-6), at every dx:
+    # the front of the two tolerances is the same to the digits shown
+    "dx=0.016,cg_tol=1e-6": ["scene.dx=0.016", "scene.tank_width=0.576", "solver.cg_tol=1e-6"],
+    "dx=0.004,cg_tol=1e-6": ["scene.dx=0.004", "solver.cg_tol=1e-6"],
+    "dx=0.002,cg_tol=1e-6": ["scene.dx=0.002", "solver.cg_tol=1e-6"],
+    "dx=0.016,courant=0.4": ["scene.dx=0.016", "scene.tank_width=0.576", "time.courant=0.4"],
+    "dx=0.004,courant=0.4": ["scene.dx=0.004", "time.courant=0.4"],
+    "dx=0.002,courant=0.4": ["scene.dx=0.002", "time.courant=0.4"],
 }
-QUICK = ["default", "dx=0.016", "cg_tol=1e-4"]
+QUICK = ["default", "dx=0.016", "cg_tol=1e-6"]
 
 
 def run_point(name: str, repeats: int, t_end: float) -> dict:

@@ -90,7 +90,7 @@ class SolverConfig:
                               doc="free-surface indicator: hard threshold or soft sigmoid")
     soft_width: float = _spec(0.01, lo=0.0, hi=0.2, lo_open=True,
                               doc="width k of the soft indicator, in sigma0 (soft mode)")
-    cg_tol: float = _spec(1.0e-6, lo=0.0, hi=0.1, lo_open=True, doc="CG relative tolerance")
+    cg_tol: float = _spec(1.0e-4, lo=0.0, hi=0.1, lo_open=True, doc="CG relative tolerance")
     cg_maxiter: int = _spec(2000, lo=1, hi=100000, doc="CG iteration cap")
     dtype: str = _spec("float32", choices=DTYPES, doc="floating-point precision")
     neighbor_capacity: int | None = _spec(None, lo=4, hi=1024, optional=True,
@@ -678,7 +678,7 @@ def _parse_toml(text: str, where: str) -> dict:
 #: ``benchmarks/speed_accuracy.py``, where each is a point of its own; what each costs and
 #: delivers is in the README (block ``speed-accuracy``) and docs/performance.md.
 PRESETS = {
-    "fast": ("time.courant=0.4", "solver.cg_tol=1e-4"),
+    "fast": ("time.courant=0.4",),
 }
 
 

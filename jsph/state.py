@@ -174,7 +174,7 @@ class Static:
     domain_lo: tuple = (0.0, 0.0)
     domain_hi: tuple = (1.0, 1.0)
     tank: tuple = (0.0, 1.0, 0.0, float("inf"))
-    cg_tol: float = 1.0e-6
+    cg_tol: float = 1.0e-4
     cg_maxiter: int = 1000
     scheme: str = "jsph"
     source: str = "mixed"
