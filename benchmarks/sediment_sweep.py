@@ -41,7 +41,7 @@ def run(values, t_end: float) -> list[dict]:
         s = traj.series
         energy = s["kinetic_energy"] + s["potential_energy"]
         out.append(dict(
-            c=label["c"], dx=cfg.scene.dx, dtype=cfg.solver.dtype,
+            c=label["c"], dx=cfg.scene.dx, dtype=cfg.solver.dtype, cg_tol=cfg.solver.cg_tol,
             t_reached=float(traj.final.time), stable=traj.fault == 0 and traj.completed,
             fault=traj.fault_message or None, steps=traj.steps, wall_time_s=traj.wall_time_s,
             cg_mean=float(np.mean(s["cg_iterations"])), cg_max=int(np.max(s["cg_iterations"])),
@@ -68,8 +68,17 @@ def table(runs, meta) -> str:
         lines.append(f"| {r['c']:g} | {r['t_reached']:.3f} | {r['fault'] or 'completed'} | {r['steps']} | "
                      f"{r['cg_mean']:.0f} | {100 * r['spray_max']:.1f} % | " + " | ".join(cells)
                      + f" | {r['lag_min_after_0.2s']:.4f} |")
+    now = config.load(ROOT / "configs" / "dam_break_sediment.toml").solver.cg_tol
+    tol = meta.get("cg_tol")
+    stale = "" if tol is None or tol == now else f"; the config now has {_tol(now)}"
     return (head + "\n".join(lines) + f"\n\nProduced by `benchmarks/sediment_sweep.py` "
-            f"(dx = {meta['dx']:g} m, t_end = {meta['t_end']:g} s, {meta['dtype']}).\n")
+            f"(dx = {meta['dx']:g} m, t_end = {meta['t_end']:g} s, {meta['dtype']}"
+            + ("" if tol is None else f", solver.cg_tol {_tol(tol)}")
+            + (f", commit {meta['revision']}" if meta.get("revision") else "") + stale + ").\n")
+
+
+def _tol(t: float) -> str:
+    return f"{t:.0e}".replace("e-0", "e-")
 
 
 
@@ -117,7 +126,9 @@ def main():
                     "t (s)", "sediment-front lag behind c = 1 (m)", out / "sediment_lag.png")
     keep = [{k: (v if not isinstance(v, (np.ndarray, tuple)) else None) for k, v in r.items()
              if k not in ("t", "sediment_front", "water_front", "centroid_y", "lag")} for r in runs]
-    meta = dict(dx=ref["dx"], t_end=args.t_end, dtype=ref["dtype"], report_times=list(REPORT_TIMES))
+    from jsph.io import revision
+    meta = dict(dx=ref["dx"], t_end=args.t_end, dtype=ref["dtype"], cg_tol=ref["cg_tol"],
+                revision=revision(ROOT), report_times=list(REPORT_TIMES))
     md = table(keep, meta)
     (out / "sediment_sweep.json").write_text(json.dumps(dict(meta, runs=keep), indent=2))
     write_marker_block(Path(args.doc), "sediment", md)

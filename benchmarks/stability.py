@@ -141,7 +141,8 @@ def run_batch(key, runs: list[dict], t_end: float) -> tuple[list[dict], dict]:
     scene, params, particles, labels = batch.members(cfg, labels)
     result = batch.sweep(scene, params, particles=particles, labels=labels, progress=False)
     info = dict(scheme=scheme, dx=dx, members=len(runs), compile_time_s=result.compile_time_s,
-                wall_time_s=result.wall_time_s, n_moving=int(scene.static.n_moving))
+                wall_time_s=result.wall_time_s, n_moving=int(scene.static.n_moving),
+                cg_tol=cfg.solver.cg_tol)
     return [record(r, traj, t_end) for r, traj in zip(runs, result.members)], info
 
 
@@ -367,6 +368,20 @@ def _fmt(v) -> str:
     return f"{v:g}"
 
 
+def _tolerance_note(data: dict) -> str:
+    """The CG tolerance the map's batches ran with, and the shipped config's if it differs
+    (a map measured before a change of the default says so)."""
+    from jsph import config
+    used = sorted({b["cg_tol"] for b in data.get("batches", []) if "cg_tol" in b})
+    if not used:
+        return ""
+    now = config.load(ROOT / data["config"]).solver.cg_tol
+    def tol(t):
+        return f"{t:.0e}".replace("e-0", "e-")
+    text = ", solver.cg_tol " + " / ".join(tol(t) for t in used)
+    return text if used == [now] else text + f" (`{data['config']}` now has {tol(now)})"
+
+
 def readme_block(data: dict, detail: bool = False) -> str:
     """The summary of the map: counts, the user region and the safe box (README); with
     ``detail`` also the failures per axis value and by kind, and the PySPH runs
@@ -378,6 +393,7 @@ def readme_block(data: dict, detail: bool = False) -> str:
     lines = [f"{s['n_runs']} runs of the sediment dam break to t = {data['t_end']:g} s "
              f"(`python benchmarks/stability.py`; every run in `docs/stability_map.json`"
              + (f", measured at commit {', '.join(revisions)}" if revisions else "")
+             + _tolerance_note(data)
              + (f"; {len(missing)} runs of the plan at dx = {_spacings(missing)} m not run"
                 if missing else "") + "):", ""]
     jsph = (f"- scheme `jsph`: {j['completed']} of {j['n']} completed; inside the region a user "
