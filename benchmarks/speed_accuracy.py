@@ -320,6 +320,9 @@ def table(result) -> str:
         text += (" PySPH rows (`benchmarks/peers/run_peers.py`, serial, float64, its own example "
                  "settings): their pressure iterations in the CG column, each with its own "
                  "tolerance measure; compile is PySPH's cold Cython build.")
+    unmeasured = [name for name in POINTS if name not in rows]
+    if unmeasured:
+        text += " Defined in `POINTS` and not measured yet: " + ", ".join(unmeasured) + "."
     if d is not None:
         text += (f" Default: {d['n_moving']} water particles, {d['steps']} steps, "
                  f"{1e3 * d['wall_per_sim_s'] / d['steps'] * d['t_reached']:.1f} ms per step.")
