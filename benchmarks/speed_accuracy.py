@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import resource
 import statistics
 import subprocess
@@ -320,6 +321,11 @@ def table(result) -> str:
         text += (" PySPH rows (`benchmarks/peers/run_peers.py`, serial, float64, its own example "
                  "settings): their pressure iterations in the CG column, each with its own "
                  "tolerance measure; compile is PySPH's cold Cython build.")
+    loaded = [f"{p['name']} ({p['load_average_at_start']:.1f})" for p in result["points"]
+              if (p.get("load_average_at_start") or 0.0) > 1.0]
+    if loaded:
+        text += (" Measured while other work loaded the machine (load average at the point's "
+                 "start): " + ", ".join(loaded) + ".")
     unmeasured = [name for name in POINTS if name not in rows]
     if unmeasured:
         text += " Defined in `POINTS` and not measured yet: " + ", ".join(unmeasured) + "."
@@ -364,13 +370,15 @@ def main():
         result = json.loads(path.read_text()) if path.exists() else {}
         old = {p["name"]: p for p in result.get("points", [])}
         for name in names:
+            load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
             proc = subprocess.run([sys.executable, __file__, "--one", name, "--repeats",
                                    str(args.repeats), "--t-end", str(args.t_end)],
                                   capture_output=True, text=True, cwd=ROOT)
             line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")]
             if proc.returncode or not line:
                 raise SystemExit(f"point {name} failed:\n{proc.stderr[-3000:]}")
-            old[name] = dict(json.loads(line[0][7:]), commit=machine()["commit"])
+            old[name] = dict(json.loads(line[0][7:]), commit=machine()["commit"],
+                             load_average_at_start=load)
             p = old[name]
             print(f"{name:28s} {p['status']:10s} {p['wall_per_sim_s']:7.1f} s/s  compile "
                   f"{p['compile_s']:5.1f} s  steps {p['steps']:5d}  CG {p['cg_mean']:5.1f}  "
