@@ -252,6 +252,29 @@ def block(result) -> str:
             "(`docs/impact_pressure.json`, figure `docs/impact_pressure.png`).\n")
 
 
+def noise_block(results: dict) -> str:
+    """Where P1's noise sits in frequency, for every stored run (``{label: result}``: the
+    default's and each preset's JSON): :func:`jsph.validation.impact_noise_spectrum`."""
+    from jsph import validation
+    lines = ["| run | H/dx | dx (m) | median step (ms) | noise peak (Hz) | period (steps) | "
+             "peak x dx (m/s) | share of the noise's power within 20 % of the peak |",
+             "|---|---|---|---|---|---|---|---|"]
+    for label, result in results.items():
+        for r in result["runs"]:
+            sp = validation.impact_noise_spectrum(r["t"], r["probes"]["P1"])
+            if _missing(sp["frequency"]):
+                lines.append(f"| {label} | {r['h_over_dx']} | {r['dx']:.4f} | - | "
+                             "not measured: the run ends too early | | | |")
+                continue
+            lines.append(f"| {label} | {r['h_over_dx']} | {r['dx']:.4f} | {1e3 * sp['dt']:.3f} | "
+                         f"{sp['frequency']:.0f} | {1 / (sp['frequency'] * sp['dt']):.1f} | "
+                         f"{sp['frequency'] * r['dx']:.2f} | {100 * sp['share']:.0f} % |")
+    return ("\n".join(lines) + "\n\nP1 minus its running mean over 0.2 T, over T in [3, 5], "
+            "at each run's own step, Hann-windowed; the peak is the largest of its power "
+            "spectrum above the running mean's cut-off. Written by `benchmarks/impact_pressure.py` "
+            "from `docs/impact_pressure.json` and `docs/impact_pressure_<preset>.json`.\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--h-over-dx", type=int, nargs="*", default=[40])
@@ -298,6 +321,13 @@ def main(argv=None):
     from jsph.io import write_marker_block
     write_marker_block(args.doc, "impact-pressure", block(result))
     print(block(result))
+    from jsph.config import PRESETS
+    stored = {"default": result}
+    for name in sorted(PRESETS):
+        extra = path.parent / f"impact_pressure_{name}.json"
+        if extra.exists():
+            stored[f"`--preset {name}`"] = json.loads(extra.read_text())
+    write_marker_block(args.doc, "impact-pressure-noise", noise_block(stored))
     if "diagnosis" in result:
         text = diagnosis_block(result["diagnosis"])
         write_marker_block(args.doc, "impact-pressure-diagnosis", text)

@@ -427,6 +427,41 @@ def impact_metrics(T, P, level=0.3) -> dict:
                 peak_after=float(np.max(P[late])) if late.any() else math.nan, noise=noise)
 
 
+def impact_noise_spectrum(t, P, *, column_height=None, gravity=9.81) -> dict:
+    """Where the noise of :func:`impact_metrics` sits in frequency: the residual of the
+    pressure signal ``P`` [n] (any unit) at the times ``t`` [n] s, minus its running mean over
+    :data:`IMPACT_NOISE_SMOOTHING`, over :data:`IMPACT_NOISE_WINDOW` (T = t sqrt(g/H), H
+    the Buchner column unless ``column_height``), resampled at the signal's own median step
+    (so nothing it holds is aliased) and Hann-windowed. Returns ``frequency`` (Hz, the largest
+    peak of the power spectrum), ``share`` (of the residual's power within 20 % of that
+    frequency), ``dt`` (s, the median step) and ``std`` (the residual's, in P's unit); NaN
+    for a signal that does not cover the window and half the smoothing on each side."""
+    H = BUCHNER_GEOMETRY["column_height"] if column_height is None else column_height
+    scale = math.sqrt(gravity / H)
+    t, P = np.asarray(t, float), np.asarray(P, float)
+    lo, hi = (w / scale for w in IMPACT_NOISE_WINDOW)
+    span = IMPACT_NOISE_SMOOTHING / scale / 2
+    nan = dict(frequency=math.nan, share=math.nan, dt=math.nan, std=math.nan)
+    if t.size < 4 or t[0] > lo - span or t[-1] < hi + span:
+        return nan
+    inside = (t >= lo - span) & (t <= hi + span)
+    dt = float(np.median(np.diff(t[inside])))
+    fine = np.arange(lo - span, hi + span + 1e-12, dt)
+    values = np.interp(fine, t, P)
+    width = int(round(2 * span / dt)) | 1
+    residual = values - np.convolve(values, np.ones(width) / width, mode="same")
+    residual = residual[(fine >= lo) & (fine <= hi)]
+    power = np.abs(np.fft.rfft(residual * np.hanning(residual.size))) ** 2
+    freq = np.fft.rfftfreq(residual.size, d=dt)
+    above = freq > 1.0 / (2 * span)          # what the running mean has not removed
+    if not above.any() or power[above].sum() == 0:
+        return dict(nan, dt=dt, std=float(np.std(residual)))
+    k = int(np.flatnonzero(above)[np.argmax(power[above])])
+    near = above & (np.abs(freq - freq[k]) <= 0.2 * freq[k])
+    return dict(frequency=float(freq[k]), share=float(power[near].sum() / power[above].sum()),
+                dt=dt, std=float(np.std(residual)))
+
+
 def buchner_report(t, probe_values: dict, *, gravity=9.81, rho=1000.0, targets=True) -> list[dict]:
     """Compare sensors P1 and P2 of a Buchner run with the experiment (:func:`impact_metrics`).
 

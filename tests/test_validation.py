@@ -482,3 +482,22 @@ def test_buchner_lower_sensor_targets_at_h_over_dx_80(buchner_h80, quantity):
     experiment's peak, noise <= 0.05 rho g H."""
     row = buchner_h80[quantity]
     assert row["passed"] is True, row
+
+
+def test_impact_noise_spectrum_finds_an_oscillation_and_not_a_ramp():
+    """The frequency of the Buchner noise (docs/validation.md): an oscillation riding on the
+    run-up's rise is found at its frequency with most of the residual's power; white noise
+    on the same rise has no peak holding much of it (a flat spectrum puts at most a third of
+    its power within 20 % of any frequency); a run too short for the window is NaN."""
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 1.3, 4.1e-4)
+    rise = 0.5 * (1.0 - np.exp(-t / 0.3))
+    tone = validation.impact_noise_spectrum(t, rise + 0.05 * np.sin(2 * np.pi * 213.0 * t)
+                                            + 0.005 * rng.standard_normal(t.size))
+    assert abs(tone["frequency"] - 213.0) < 3.0, tone
+    assert tone["share"] > 0.8 and tone["dt"] == pytest.approx(4.1e-4), tone
+    assert tone["std"] == pytest.approx(0.05 / np.sqrt(2), rel=0.1), tone
+    white = validation.impact_noise_spectrum(t, rise + 0.05 * rng.standard_normal(t.size))
+    assert white["share"] < 0.4, white
+    short = validation.impact_noise_spectrum(t[t < 0.9], rise[t < 0.9])
+    assert np.isnan(short["frequency"]) and np.isnan(short["std"])
