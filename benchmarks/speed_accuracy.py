@@ -321,11 +321,12 @@ def table(result) -> str:
         text += (" PySPH rows (`benchmarks/peers/run_peers.py`, serial, float64, its own example "
                  "settings): their pressure iterations in the CG column, each with its own "
                  "tolerance measure; compile is PySPH's cold Cython build.")
+    cores = result["machine"]["cpu_count"] or 1
     loaded = [f"{p['name']} ({p['load_average_at_start']:.1f})" for p in result["points"]
-              if (p.get("load_average_at_start") or 0.0) > 1.0]
+              if (p.get("load_average_at_start") or 0.0) > cores]
     if loaded:
-        text += (" Measured while other work loaded the machine (load average at the point's "
-                 "start): " + ", ".join(loaded) + ".")
+        text += (f" Started with the load average above the {cores} cores (other work on the "
+                 "machine): " + ", ".join(loaded) + ".")
     unmeasured = [name for name in POINTS if name not in rows]
     if unmeasured:
         text += " Defined in `POINTS` and not measured yet: " + ", ".join(unmeasured) + "."

@@ -51,6 +51,10 @@ PARTS = ("hydrostatic", "tank-convergence", "stratified", "first-step", "seed", 
 #: the tank at rest's resolutions (cells over the depth) and end time of ``tank-convergence``
 TANK_DEPTHS = (18, 36, 72)
 TANK_CONVERGENCE_T_END = 1.0
+#: the PPE tolerance of ``tank-convergence``: a study of the discretisation error needs the
+#: solve's own error well below it, and the tank's error (about 1e-4 of the pressure) is the
+#: size of the default's cg_tol (1e-4), so the study asks 1e-6, as the default did before
+TANK_CONVERGENCE_CG_TOL = 1e-6
 #: targets of the extra tank rows (tests/test_validation.py): no particle closer than 0.5 dx
 #: to a wall plane, volume within 1 %, energy never above E0 (1 + 1e-3)
 WALL_GAP_TARGET = 0.5
@@ -84,11 +88,14 @@ def _simulate(scene, t_end=None):
 def tank_convergence(depths=TANK_DEPTHS, t_end=TANK_CONVERGENCE_T_END, overrides=()) -> dict:
     """The tank at rest at dx = H/n for each n of ``depths`` to ``t_end`` (with the config
     ``overrides``): the pressure L2 against the physical surface, the bed row's error and
-    the bulk pressure slope."""
+    the bulk pressure slope, the PPE solved to :data:`TANK_CONVERGENCE_CG_TOL` (an override
+    of ``solver.cg_tol`` wins)."""
     from jsph import run as run_mod
     runs = []
     for n in depths:
-        scene = _scene("hydrostatic.toml", [f"time.t_end={t_end!r}", *overrides], dx=1.0 / n)
+        scene = _scene("hydrostatic.toml", [f"time.t_end={t_end!r}",
+                                            f"solver.cg_tol={TANK_CONVERGENCE_CG_TOL!r}",
+                                            *overrides], dx=1.0 / n)
         final, traj, seconds = _simulate(scene)
         rows = {r["quantity"]: r["mean"] for r in
                 run_mod.validation_rows(scene, traj.stacked_frames(), traj.series)}
@@ -103,7 +110,8 @@ def tank_convergence(depths=TANK_DEPTHS, t_end=TANK_CONVERGENCE_T_END, overrides
                          l2=rows["pressure L2 rel. error"],
                          bed=rows["bottom-row pressure rel. error"], slope=slope,
                          wall_time_s=seconds))
-    return dict(config="configs/hydrostatic.toml", runs=runs)
+    tol = dict(o.split("=", 1) for o in overrides).get("solver.cg_tol", TANK_CONVERGENCE_CG_TOL)
+    return dict(config="configs/hydrostatic.toml", cg_tol=float(tol), runs=runs)
 
 
 def tank(name: str) -> dict:
@@ -220,6 +228,20 @@ def _order(coarse: float, fine: float, coarse_dx: float, fine_dx: float) -> str:
     return f"{math.log(coarse / fine) / math.log(coarse_dx / fine_dx):.2f}"
 
 
+def _tolerance(r: dict) -> str:
+    """The study's CG tolerance against the config's default, for its block."""
+    if "cg_tol" not in r:
+        return ""
+    from jsph import config
+
+    def short(t):
+        return f"{t:.0e}".replace("e-0", "e-")
+    default = config.load(ROOT / r["config"]).solver.cg_tol
+    return (f", cg_tol {short(r['cg_tol'])}" + ("" if r["cg_tol"] == default else
+            f" (the config's {short(default)} is about the size of the error measured, so the "
+            "study solves below it)"))
+
+
 def tank_convergence_md(r: dict) -> str:
     lines = ["| H/dx | moving particles | L2 vs the physical surface | order | bed row | "
              "bulk slope / (rho g) | status |",
@@ -232,7 +254,8 @@ def tank_convergence_md(r: dict) -> str:
                      f"{100 * row['bed']:.3f} % | {row['slope']:.4f} | {status} |")
         prev = row
     return ("\n".join(lines) + f"\n\n`{r['config']}` at each dx to "
-            f"t = {r['runs'][0]['t_end']:.3g} s, float32; the errors of the last frame. Bulk slope: "
+            f"t = {r['runs'][0]['t_end']:.3g} s, float32" + _tolerance(r)
+            + "; the errors of the last frame. Bulk slope: "
             "a straight fit of the pressure against y, three rows off the bed and the surface. "
             "Written by "
             "`benchmarks/validation_report.py`.\n")

@@ -318,16 +318,11 @@ def test_dam_break_column_height_energy_and_volume_at_dx_0008(dam_break_run):
 
 @pytest.mark.slow
 @pytest.mark.ci
-@pytest.mark.xfail(strict=True, reason="1.40 % at t = 0.99 s, the air the plunging wave traps, "
-                   "since the density term counts a deficit up to 1 - beta (0.89 % before; "
-                   "at Courant 0.09 / 0.11 to 2 s: 1.18 / 1.56 % now, 1.02 / 1.64 % before, "
-                   "with one-step energy jumps of 7.2e-3 / 1.1e-2 E0 before, 6.5e-4 / 1.4e-3 "
-                   "now); docs/stability.md, the long run")
 def test_dam_break_volume_within_one_percent(dam_break_run):
-    """Volume within 1 % to 1 s at dx = 0.008 (-0.998 % at 0.49 s before the density term
-    relaxed in tau, 18531ab, the run-up at the right wall; +1.13 % at 1.0 s with P = 0 on the
-    surface particles). The volume is the mean number density of the particles with a
-    complete kernel support."""
+    """Volume within 1 % to 1 s at dx = 0.008 (measured 0.73 % at t = 0.71 s since the default
+    cg_tol is 1e-4, 17f3ef9; at 1e-6 it was 1.40 % at 0.99 s, the air the plunging wave traps;
+    -0.998 % at 0.49 s before the density term relaxed in tau, 18531ab). The volume is the
+    mean number density of the particles with a complete kernel support."""
     s = dam_break_run[1].series
     assert np.max(np.abs(s["volume"] / s["volume"][0] - 1)) < 0.01
 
