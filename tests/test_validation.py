@@ -460,16 +460,17 @@ def _buchner(quantity, reason=None):
 @pytest.mark.slow
 @pytest.mark.parametrize("quantity", [
     _buchner("P1 first arrival T (P > 0.3)",
-             "H/dx = 80: P1 crosses 0.3 rho g H at T = 2.733, the experiment at 2.573 (+0.16, "
-             "target 0.05; 3.039 at H/dx = 40): the signal starts on time and rises slowly. "
+             "H/dx = 80: P1 crosses 0.3 rho g H at T = 2.646, the experiment at 2.573 (+0.07, "
+             "target 0.05; 2.909 at H/dx = 40): the signal starts on time and rises slowly. "
              "docs/validation.md, 'Why the lower sensor reads low in the run-up'."),
     _buchner("P1 plateau mean, T in [3.5, 5]",
-             "H/dx = 80: plateau 0.376 rho g H against the experiment's 0.543 (-31 %, target "
-             "10 %; 0.363 at H/dx = 40). docs/validation.md, 'Why the lower sensor reads low'."),
+             "H/dx = 80: plateau 0.379 rho g H against the experiment's 0.543 (-30 %, target "
+             "10 %; 0.371 at H/dx = 40). docs/validation.md, 'Why the lower sensor reads low'."),
     _buchner("P1 peak after T = 3"),
     _buchner("P1 noise, T in [3, 5]",
-             "H/dx = 80: noise 0.087 rho g H (std of P minus its 0.2-T running mean, target 0.05; "
-             "0.059 at H/dx = 40): it grows with resolution. docs/validation.md."),
+             "H/dx = 80: noise 0.095 rho g H (std of P minus its 0.2-T running mean, target 0.05; "
+             "0.073 at H/dx = 40): an oscillation at about the surge's speed over dx, not "
+             "falling with dx. docs/validation.md, 'What the noise is'."),
 ])
 def test_buchner_lower_sensor_targets_at_h_over_dx_80(buchner_h80, quantity):
     """One assertion per target of the impact pressure at P1 (the validation issue's):
