@@ -272,7 +272,7 @@ def noise_block(results: dict) -> str:
     return ("\n".join(lines) + "\n\nP1 minus its running mean over 0.2 T, over T in [3, 5], "
             "at each run's own step, Hann-windowed; the peak is the largest of its power "
             "spectrum above the running mean's cut-off. Written by `benchmarks/impact_pressure.py` "
-            "from `docs/impact_pressure.json` and `docs/impact_pressure_<preset>.json`.\n")
+            "from `docs/impact_pressure.json` and each preset's `impact_pressure_NAME.json`.\n")
 
 
 def main(argv=None):
