@@ -35,11 +35,10 @@ validation() {
 }
 
 timing() {
-    bash benchmarks/peers/setup.sh      # PySPH beside jsph on the same day: absolute times drift
     $PY benchmarks/speed_accuracy.py --points default dx=0.016 dx=0.004 float64 cg_tol=1e-3 \
         cg_tol=1e-5 cg_tol=1e-6 cg_tol=1e-8 source=density_invariant source=divergence_free \
         courant=0.05 courant=0.2 courant=0.4 dx=0.016,cg_tol=1e-6 dx=0.016,courant=0.4
-    $PY benchmarks/peers/run_peers.py --render
+    $PY benchmarks/peers/run_peers.py --render   # PySPH on the same day: absolute times drift
     $PY benchmarks/step_cost.py 300 7 "" "solver.cg_tol=1e-6" "time.courant=0.4" \
         "time.courant=0.4,solver.skin=0.5"
     $PY benchmarks/step_profile.py

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from jsph import batch, config, plotting
-from jsph.io import write_marker_block
+from jsph.io import cg_tol_note, write_marker_block
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORT_TIMES = (0.2, 0.4, 0.8)
@@ -68,17 +68,11 @@ def table(runs, meta) -> str:
         lines.append(f"| {r['c']:g} | {r['t_reached']:.3f} | {r['fault'] or 'completed'} | {r['steps']} | "
                      f"{r['cg_mean']:.0f} | {100 * r['spray_max']:.1f} % | " + " | ".join(cells)
                      + f" | {r['lag_min_after_0.2s']:.4f} |")
-    now = config.load(ROOT / "configs" / "dam_break_sediment.toml").solver.cg_tol
-    tol = meta.get("cg_tol")
-    stale = "" if tol is None or tol == now else f"; the config now has {_tol(now)}"
     return (head + "\n".join(lines) + f"\n\nProduced by `benchmarks/sediment_sweep.py` "
             f"(dx = {meta['dx']:g} m, t_end = {meta['t_end']:g} s, {meta['dtype']}"
-            + ("" if tol is None else f", solver.cg_tol {_tol(tol)}")
-            + (f", commit {meta['revision']}" if meta.get("revision") else "") + stale + ").\n")
-
-
-def _tol(t: float) -> str:
-    return f"{t:.0e}".replace("e-0", "e-")
+            + cg_tol_note([meta["cg_tol"]] if "cg_tol" in meta else [],
+                          "configs/dam_break_sediment.toml", ROOT)
+            + (f", commit {meta['revision']}" if meta.get("revision") else "") + ").\n")
 
 
 

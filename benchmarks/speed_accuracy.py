@@ -62,7 +62,7 @@ POINTS = {
     "courant=0.2": ["time.courant=0.2"],
     "courant=0.4": ["time.courant=0.4"],
     # the tolerance the default had until the chart moved it (cg_tol 1e-6), at every dx:
-    # the front of the two tolerances is the same to the digits shown
+    # the front of the two tolerances is the same to the digits shown; then the preset
     "dx=0.016,cg_tol=1e-6": ["scene.dx=0.016", "scene.tank_width=0.576", "solver.cg_tol=1e-6"],
     "dx=0.004,cg_tol=1e-6": ["scene.dx=0.004", "solver.cg_tol=1e-6"],
     "dx=0.002,cg_tol=1e-6": ["scene.dx=0.002", "solver.cg_tol=1e-6"],

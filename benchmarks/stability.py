@@ -368,24 +368,11 @@ def _fmt(v) -> str:
     return f"{v:g}"
 
 
-def _tolerance_note(data: dict) -> str:
-    """The CG tolerance the map's batches ran with, and the shipped config's if it differs
-    (a map measured before a change of the default says so)."""
-    from jsph import config
-    used = sorted({b["cg_tol"] for b in data.get("batches", []) if "cg_tol" in b})
-    if not used:
-        return ""
-    now = config.load(ROOT / data["config"]).solver.cg_tol
-    def tol(t):
-        return f"{t:.0e}".replace("e-0", "e-")
-    text = ", solver.cg_tol " + " / ".join(tol(t) for t in used)
-    return text if used == [now] else text + f" (`{data['config']}` now has {tol(now)})"
-
-
 def readme_block(data: dict, detail: bool = False) -> str:
     """The summary of the map: counts, the user region and the safe box (README); with
     ``detail`` also the failures per axis value and by kind, and the PySPH runs
     (docs/stability.md)."""
+    from jsph.io import cg_tol_note
     s = summary(data)
     j, seed = s["schemes"]["jsph"], s["schemes"]["seed"]
     revisions = sorted({b["revision"] for b in data.get("batches", []) if b.get("revision")})
@@ -393,7 +380,8 @@ def readme_block(data: dict, detail: bool = False) -> str:
     lines = [f"{s['n_runs']} runs of the sediment dam break to t = {data['t_end']:g} s "
              f"(`python benchmarks/stability.py`; every run in `docs/stability_map.json`"
              + (f", measured at commit {', '.join(revisions)}" if revisions else "")
-             + _tolerance_note(data)
+             + cg_tol_note((b["cg_tol"] for b in data.get("batches", []) if "cg_tol" in b),
+                           data["config"], ROOT)
              + (f"; {len(missing)} runs of the plan at dx = {_spacings(missing)} m not run"
                 if missing else "") + "):", ""]
     jsph = (f"- scheme `jsph`: {j['completed']} of {j['n']} completed; inside the region a user "

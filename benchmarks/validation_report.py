@@ -110,8 +110,7 @@ def tank_convergence(depths=TANK_DEPTHS, t_end=TANK_CONVERGENCE_T_END, overrides
                          l2=rows["pressure L2 rel. error"],
                          bed=rows["bottom-row pressure rel. error"], slope=slope,
                          wall_time_s=seconds))
-    tol = dict(o.split("=", 1) for o in overrides).get("solver.cg_tol", TANK_CONVERGENCE_CG_TOL)
-    return dict(config="configs/hydrostatic.toml", cg_tol=float(tol), runs=runs)
+    return dict(config="configs/hydrostatic.toml", cg_tol=float(scene.static.cg_tol), runs=runs)
 
 
 def tank(name: str) -> dict:
@@ -229,17 +228,11 @@ def _order(coarse: float, fine: float, coarse_dx: float, fine_dx: float) -> str:
 
 
 def _tolerance(r: dict) -> str:
-    """The study's CG tolerance against the config's default, for its block."""
-    if "cg_tol" not in r:
-        return ""
-    from jsph import config
-
-    def short(t):
-        return f"{t:.0e}".replace("e-0", "e-")
-    default = config.load(ROOT / r["config"]).solver.cg_tol
-    return (f", cg_tol {short(r['cg_tol'])}" + ("" if r["cg_tol"] == default else
-            f" (the config's {short(default)} is about the size of the error measured, so the "
-            "study solves below it)"))
+    """The study's CG tolerance, and why it is not the config's, for its block."""
+    from jsph.io import cg_tol_note
+    return cg_tol_note([r["cg_tol"]] if "cg_tol" in r else [], r["config"], ROOT,
+                       because="about the size of the error measured, so the study solves "
+                               "below it")
 
 
 def tank_convergence_md(r: dict) -> str:

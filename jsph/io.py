@@ -37,6 +37,26 @@ def revision(root) -> str | None:
         return None
 
 
+def cg_tol_note(used, config_path, root, because: str = "") -> str:
+    """``", solver.cg_tol 1e-6"`` for a study's block: the tolerances ``used`` (any iterable
+    of floats) its runs had, and the config's own (``config_path`` relative to ``root``) when
+    it differs: a study measured before the default moved says the config "now has" it, one
+    that chose its own says ``because``. Empty if none is known."""
+    from . import config
+    used = sorted(set(used))
+    if not used:
+        return ""
+
+    def short(t):
+        return f"{t:.0e}".replace("e-0", "e-")
+    now = config.load(Path(root) / config_path).solver.cg_tol
+    text = ", solver.cg_tol " + " / ".join(short(t) for t in used)
+    if used == [now]:
+        return text
+    return text + (f" (`{config_path}` has {short(now)}, {because})" if because
+                   else f" (`{config_path}` now has {short(now)})")
+
+
 def atomic_write_bytes(path, data: bytes):
     """Write ``data`` to a temporary file next to ``path`` and rename it into place: ``path``
     is the old file or the new one, never a part; no temporary file is left on failure."""

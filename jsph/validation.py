@@ -394,6 +394,22 @@ def is_buchner(geometry, probe_names) -> bool:
             and any(n in BUCHNER_PROBES for n in probe_names))
 
 
+def _noise_residual(T, P, step):
+    """P(T) resampled at ``step`` (in T) minus its running mean over
+    :data:`IMPACT_NOISE_SMOOTHING`, over :data:`IMPACT_NOISE_WINDOW`: the residual the noise
+    of :func:`impact_metrics` is the std of; None for a signal that does not cover the window
+    and half the smoothing on each side."""
+    lo, hi = IMPACT_NOISE_WINDOW
+    span = IMPACT_NOISE_SMOOTHING / 2
+    if T.size < 2 or T[0] > lo - span or T[-1] < hi + span:
+        return None
+    fine = np.arange(lo - span, hi + span + 1e-9, step)
+    values = np.interp(fine, T, P)
+    width = int(round(IMPACT_NOISE_SMOOTHING / step)) | 1
+    smooth = np.convolve(values, np.ones(width) / width, mode="same")
+    return (values - smooth)[(fine >= lo) & (fine <= hi)]
+
+
 def impact_metrics(T, P, level=0.3) -> dict:
     """Of a pressure signal P(T) (dimensionless): ``arrival`` (first T with P above
     ``level``, interpolated; NaN if never), ``plateau`` (time mean over
@@ -412,54 +428,39 @@ def impact_metrics(T, P, level=0.3) -> dict:
     inside = T[-1] >= IMPACT_PLATEAU_WINDOW[1] and T[0] <= IMPACT_PLATEAU_WINDOW[0]
     plateau = float(np.mean(np.interp(grid, T, P))) if inside else math.nan
     late = T > IMPACT_PEAK_AFTER
-    noise = math.nan
-    lo, hi = IMPACT_NOISE_WINDOW
-    span = IMPACT_NOISE_SMOOTHING / 2
-    if T[0] <= lo - span and T[-1] >= hi + span:
-        step = 0.005
-        fine = np.arange(lo - span, hi + span + 1e-9, step)
-        values = np.interp(fine, T, P)
-        width = int(round(IMPACT_NOISE_SMOOTHING / step)) | 1
-        smooth = np.convolve(values, np.ones(width) / width, mode="same")
-        keep = (fine >= lo) & (fine <= hi)
-        noise = float(np.std((values - smooth)[keep]))
+    residual = _noise_residual(T, P, 0.005)
+    noise = math.nan if residual is None else float(np.std(residual))
     return dict(arrival=float(arrival), plateau=plateau, peak=float(np.max(P)),
                 peak_after=float(np.max(P[late])) if late.any() else math.nan, noise=noise)
 
 
 def impact_noise_spectrum(t, P, *, column_height=None, gravity=9.81) -> dict:
-    """Where the noise of :func:`impact_metrics` sits in frequency: the residual of the
-    pressure signal ``P`` [n] (any unit) at the times ``t`` [n] s, minus its running mean over
-    :data:`IMPACT_NOISE_SMOOTHING`, over :data:`IMPACT_NOISE_WINDOW` (T = t sqrt(g/H), H
-    the Buchner column unless ``column_height``), resampled at the signal's own median step
-    (so nothing it holds is aliased) and Hann-windowed. Returns ``frequency`` (Hz, the largest
-    peak of the power spectrum), ``share`` (of the residual's power within 20 % of that
-    frequency), ``dt`` (s, the median step) and ``std`` (the residual's, in P's unit); NaN
-    for a signal that does not cover the window and half the smoothing on each side."""
+    """Where the noise of :func:`impact_metrics` sits in frequency: the same residual of the
+    pressure signal ``P`` [n] (any unit) at the times ``t`` [n] s (T = t sqrt(g/H), H the
+    Buchner column unless ``column_height``), but resampled at the signal's own median step
+    (so nothing it holds is aliased), Hann-windowed. Returns ``frequency`` (Hz, the largest
+    peak of the power spectrum above the running mean's cut-off), ``share`` (of the residual's
+    power there within 20 % of that frequency), ``dt`` (s, the median step) and ``std`` (the
+    residual's, in P's unit); all NaN for a signal that does not cover the window."""
     H = BUCHNER_GEOMETRY["column_height"] if column_height is None else column_height
     scale = math.sqrt(gravity / H)
-    t, P = np.asarray(t, float), np.asarray(P, float)
-    lo, hi = (w / scale for w in IMPACT_NOISE_WINDOW)
-    span = IMPACT_NOISE_SMOOTHING / scale / 2
-    nan = dict(frequency=math.nan, share=math.nan, dt=math.nan, std=math.nan)
-    if t.size < 4 or t[0] > lo - span or t[-1] < hi + span:
-        return nan
-    inside = (t >= lo - span) & (t <= hi + span)
-    dt = float(np.median(np.diff(t[inside])))
-    fine = np.arange(lo - span, hi + span + 1e-12, dt)
-    values = np.interp(fine, t, P)
-    width = int(round(2 * span / dt)) | 1
-    residual = values - np.convolve(values, np.ones(width) / width, mode="same")
-    residual = residual[(fine >= lo) & (fine <= hi)]
+    T, P = np.asarray(t, float) * scale, np.asarray(P, float)
+    lo, hi = IMPACT_NOISE_WINDOW
+    span = IMPACT_NOISE_SMOOTHING / 2
+    inside = (T >= lo - span) & (T <= hi + span)
+    step = float(np.median(np.diff(T[inside]))) if inside.sum() > 1 else math.nan
+    residual = None if not step > 0 else _noise_residual(T, P, step)
+    if residual is None:
+        return dict(frequency=math.nan, share=math.nan, dt=math.nan, std=math.nan)
     power = np.abs(np.fft.rfft(residual * np.hanning(residual.size))) ** 2
-    freq = np.fft.rfftfreq(residual.size, d=dt)
-    above = freq > 1.0 / (2 * span)          # what the running mean has not removed
-    if not above.any() or power[above].sum() == 0:
-        return dict(nan, dt=dt, std=float(np.std(residual)))
-    k = int(np.flatnonzero(above)[np.argmax(power[above])])
-    near = above & (np.abs(freq - freq[k]) <= 0.2 * freq[k])
-    return dict(frequency=float(freq[k]), share=float(power[near].sum() / power[above].sum()),
-                dt=dt, std=float(np.std(residual)))
+    freq = np.fft.rfftfreq(residual.size, d=step / scale)
+    above = freq > scale / IMPACT_NOISE_SMOOTHING      # what the running mean has not removed
+    out = dict(frequency=math.nan, share=math.nan, dt=step / scale, std=float(np.std(residual)))
+    if above.any() and power[above].sum() > 0:
+        k = int(np.flatnonzero(above)[np.argmax(power[above])])
+        near = above & (np.abs(freq - freq[k]) <= 0.2 * freq[k])
+        out.update(frequency=float(freq[k]), share=float(power[near].sum() / power[above].sum()))
+    return out
 
 
 def buchner_report(t, probe_values: dict, *, gravity=9.81, rho=1000.0, targets=True) -> list[dict]:

@@ -182,3 +182,18 @@ def test_every_generated_block_has_a_writer():
             if name != REMOVED and not re.search(rf"""["']{re.escape(name)}["']|<!-- {re.escape(name)}:start""", scripts):
                 orphans.append(f"{_rel(path)}: {name}")
     assert not orphans, f"marker blocks no script writes: {orphans}"
+
+
+def test_cg_tol_note_names_a_tolerance_other_than_the_configs():
+    """A study's block says what CG tolerance it ran with, and whether the shipped config
+    still has it (a study from before the default moved), or why the study chose its own."""
+    from jsph import config
+    from jsph.io import cg_tol_note
+    path = "configs/dam_break.toml"
+    now = config.load(ROOT / path).solver.cg_tol
+    assert cg_tol_note([now, now], path, ROOT) == f", solver.cg_tol {now:.0e}".replace("e-0", "e-")
+    old = cg_tol_note([now / 100], path, ROOT)
+    assert old.startswith(", solver.cg_tol ") and f"`{path}` now has" in old
+    chose = cg_tol_note([now / 100], path, ROOT, because="a reason")
+    assert "now has" not in chose and chose.endswith(", a reason)")
+    assert cg_tol_note([], path, ROOT) == ""
