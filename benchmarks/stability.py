@@ -381,7 +381,7 @@ def readme_block(data: dict, detail: bool = False) -> str:
              f"(`python benchmarks/stability.py`; every run in `docs/stability_map.json`"
              + (f", measured at commit {', '.join(revisions)}" if revisions else "")
              + cg_tol_note((b["cg_tol"] for b in data.get("batches", []) if "cg_tol" in b),
-                           data["config"], ROOT)
+                           data.get("config", ""), ROOT)
              + (f"; {len(missing)} runs of the plan at dx = {_spacings(missing)} m not run"
                 if missing else "") + "):", ""]
     jsph = (f"- scheme `jsph`: {j['completed']} of {j['n']} completed; inside the region a user "
