@@ -232,7 +232,8 @@ def pressure_solve(state: PredictedState, predicted: Predicted, pressure_guess, 
     the physical surface, half a spacing outside them, with rest-state weights). Returns
     pressure [M] Pa and :class:`~jsph.physics.ppe.SolveInfo`."""
     pairs, walls = state.pairs, state.walls
-    div_u = ppe.velocity_divergence(pairs, predicted.u_star, state.sigma, state.wall_velocity)
+    div_u = ppe.velocity_divergence(pairs, predicted.u_star, state.sigma, state.wall_velocity,
+                                     walls.normal)
     source = ppe.source_term(
         static.source, div_u_star=div_u, dt=predicted.dt, relaxation_time=params.relaxation_time,
         density_error=scheme.density_error(state.sigma, predicted.sigma0, state.surface,

@@ -216,3 +216,44 @@ def test_ppe_with_image_side_walls_is_spd_and_matches_the_dense_solve(dtype, jit
                                   for a in range(m)])
             np.testing.assert_allclose((image_part @ q)[wet_rows], direct[wet_rows],
                                        rtol=1e-5, atol=1e-6 * np.abs(direct).max())
+
+
+def _lone_particle_pairs(position, wall):
+    """Pairs of one moving particle at ``position`` with every wall particle (brute force)."""
+    from jsph.pairs import pair_geometry
+    idx = jnp.arange(1, 1 + len(wall), dtype=jnp.int32)[None, :]
+    all_positions = jnp.concatenate([jnp.asarray([position]), jnp.asarray(wall)])
+    return pair_geometry(jnp.asarray([position]), all_positions, idx, 1.3 * DX)
+
+
+@pytest.mark.parametrize("where, velocity", [
+    ("side", (0.0, -1.0)),   # sliding down the left wall, off the wall lattice's rows
+    ("bed", (1.0, 0.0)),     # running along the bed, off its columns
+])
+def test_divergence_is_free_slip_at_the_walls(where, velocity):
+    """A particle moving along a wall reads no divergence from it (the wall is free-slip in
+    the continuity equation); the whole relative velocity would give one that changes sign
+    with the particle's place on the wall lattice (the Buchner noise, docs/method.md,
+    "Walls"). Moving towards the wall, the normal part is kept whole."""
+    from jsph.physics import ppe
+    _, wall = _tank(depth_rows=6, wall_rows=12)
+    wall = np.asarray(wall, np.float64)
+    position = (0.4 * DX, 0.05 + 0.3 * DX) if where == "side" else (0.05 + 0.3 * DX, 0.4 * DX)
+    pairs = _lone_particle_pairs(position, wall)
+    side = ~walls.is_horizontal(jnp.asarray(wall), TANK)[None, :]
+    normal = walls.wall_normal(side, jnp.float64)
+    sigma = jnp.asarray([1.0 / DX**2])
+    still = jnp.zeros((2,))
+
+    def div(u, n):
+        return float(ppe.velocity_divergence(pairs, jnp.asarray([u], jnp.float64), sigma,
+                                             still, n)[0])
+
+    along = div(velocity, normal)
+    whole = div(velocity, None)
+    assert along == 0.0
+    # the lattice term that the free-slip form drops: of the order of |u| / dx * 1e-2
+    assert abs(whole) > 1e-3 / DX
+    towards = (-1.0, 0.0) if where == "side" else (0.0, -1.0)
+    assert div(towards, normal) == pytest.approx(div(towards, None), rel=1e-6)
+    assert div(towards, normal) < -0.1 / DX  # approaching a wall is a compression

@@ -118,12 +118,21 @@ def rest_state_weights(state, predicted):
     return predicted.mass * sigma0, wall_volume, wall_density
 
 
-def velocity_divergence(pairs: Pairs, velocity, sigma, wall_velocity):
+def velocity_divergence(pairs: Pairs, velocity, sigma, wall_velocity, wall_normal=None):
     """``div u_a = -sum_b V_b (u_a - u_b) . grad_a W_ab``, ``V_b = 1/sigma_b``; walls are
-    mirror images with ``V = 1/sigma_a`` moving at ``wall_velocity`` [2]. Returns [M] 1/s."""
+    mirror images with ``V = 1/sigma_a`` moving at ``wall_velocity`` [2]. Returns [M] 1/s.
+
+    ``wall_normal`` [M, K, 2] (the unit normal of each pair's wall, or None): only the
+    wall-normal part of ``u_a - u_w`` enters, the wall is free-slip in the continuity
+    equation (:class:`jsph.physics.walls.MirrorWalls`). Along a flat wall the tangential
+    part sums to zero in the continuum but not over the wall's particle lattice: a particle
+    sliding along it at speed v reads a divergence that oscillates with period dx, a
+    pressure pulse at v / dx (docs/method.md, "Walls")."""
     u_ab = velocity[:, None, :] - pairs.gather(velocity)
     moving = jnp.sum(u_ab * pairs.grad_w, axis=-1) / pairs.gather(sigma)
     u_aw = velocity[:, None, :] - wall_velocity
+    if wall_normal is not None:
+        u_aw = jnp.sum(u_aw * wall_normal, axis=-1, keepdims=True) * wall_normal
     wall = jnp.sum(u_aw * pairs.grad_w, axis=-1) / sigma[:, None]
     return -(pairs.sum_moving(moving) + pairs.sum_wall(wall))
 

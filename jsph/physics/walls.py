@@ -91,6 +91,15 @@ def guard(position, velocity, tank, dx):
     return jnp.stack([u, v], axis=-1)
 
 
+def wall_normal(side_pair, dtype):
+    """The axis normal to each pair's wall, [M, K, 2]: x on the side-wall pairs (``side_pair``
+    [M, K] bool), y on every other pair (the bed and lid; the value is only read on wall
+    pairs). The sign does not matter: the divergence takes ``(u . n) n``."""
+    x = jnp.asarray([1.0, 0.0], dtype)
+    y = jnp.asarray([0.0, 1.0], dtype)
+    return jnp.where(side_pair[..., None], x, y)
+
+
 def side_wall_images(wall_position, tank):
     """Mirror images of the side-wall particles in their wall plane, [Nw, 2] m, and the
     side-wall mask [Nw] bool.
@@ -264,6 +273,9 @@ class WallTerms(NamedTuple):
         each pair's wall particle in the image lists (``image``); air_pair: [M, K] bool, the
         side-wall pairs whose image has no fluid (above the free surface), or None.
       overflow: [] bool, an image list overflowed (reported as a neighbour-list overflow).
+      normal: [M, K, 2] the unit normal of each pair's wall (x on the side walls, y on the
+        bed and lid), or None: the divergence then takes the whole relative velocity
+        (:func:`jsph.physics.ppe.velocity_divergence`).
     """
     jump: jax.Array
     image: ImageCoupling | None
@@ -274,6 +286,7 @@ class WallTerms(NamedTuple):
     image_row: jax.Array | None
     overflow: jax.Array
     air_pair: jax.Array | None = None
+    normal: jax.Array | None = None
 
 
 @dataclass(frozen=True)
@@ -366,7 +379,8 @@ class MirrorWalls:
                          wall_density=wall_density, wall_sigma=wall_sigma, side_pair=side_pair,
                          image_row=image_row,
                          overflow=image_nbrs.overflow | support_overflow | side_overflow,
-                         air_pair=side_pair & ~found[image_row])
+                         air_pair=side_pair & ~found[image_row],
+                         normal=wall_normal(side_pair, pairs.r_ab.dtype))
 
     def gradient_jump(self, terms: WallTerms, pressure):
         """``P_w - P_a`` [M, K] Pa with the side walls' image pressure of the solved P."""
