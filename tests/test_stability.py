@@ -265,29 +265,25 @@ def test_long_run_completes_ten_seconds(long_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="1.41e-3 E0 above the running minimum at t = 0.28 s, "
-                   "the first impact (1.14e-3 E0 at 0.16 s without shifting), since the density "
-                   "term relaxes in tau (18531ab); 1.55e-4 E0 before it (whose relaxation took "
-                   "tau^2/dt); the one-step spike of 9.42e-3 E0 at t = 1.68 s is gone since a "
-                   "deficit counts up to 1 - beta; docs/stability.md")
 def test_long_run_injects_no_energy(long_run):
     assert long_run["energy_rise_max"] <= 1e-3
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the volume error after 1 s is 1.01 % (1.33 % at cg_tol "
-                   "1e-6), at the transient of the plunging wave near t = 1 s, an aerated patch "
-                   "whose deficit relaxes at most at (1 - beta)/tau (1.05 % with the full "
-                   "deficit, 1.71 % before the density term relaxed in tau, 18531ab; "
-                   "docs/stability.md)")
+@pytest.mark.xfail(strict=True, reason="the volume error after 1 s is 1.26 % (1.01 % before the "
+                   "walls were free-slip in div u*, 1561511), at the transient of the plunging "
+                   "wave near t = 1 s, an aerated patch whose deficit relaxes at most at "
+                   "(1 - beta)/tau; it moves by tenths of a per cent between runs that differ in "
+                   "round-off only (docs/stability.md)")
 def test_long_run_volume_within_one_percent_after_one_second(long_run):
     assert long_run["volume_error_after_1s"] <= 0.01
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="closest pair 0.39 dx at t = 0.35 s, the first impact's "
-                   "run-up; below 0.4 dx in 53 of 13914 steps (0.013 s in all; at cg_tol 1e-6: "
-                   "0.32 dx at 0.98 s, the plunging wave, 85 steps); docs/stability.md")
+@pytest.mark.xfail(strict=True, reason="closest pair 0.31 dx at t = 0.86 s, the plunging wave; "
+                   "below 0.4 dx in 243 of 13539 steps (0.061 s in all; 0.39 dx at the first "
+                   "impact, 53 steps, before the walls were free-slip in div u*, 1561511); "
+                   "docs/stability.md")
 def test_long_run_has_no_clustering(long_run):
     """Every step's closest pair of water particles (the rollout's ``closest_pair`` series),
     not only the frames'."""

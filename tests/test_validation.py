@@ -403,14 +403,14 @@ def _missed(prefix, key, reason):
 @pytest.mark.slow
 @pytest.mark.parametrize("prefix, key", [
     _missed("front Z (aligned", "mean",
-            "dx = 0.004, aligned at Z = 1.44: mean 2.8 % (target 2 %; 2.4 % at 0.008, 2.3 % at "
+            "dx = 0.004, aligned at Z = 1.44: mean 2.7 % (target 2 %; 2.4 % at 0.008, 2.2 % at "
             "0.016). The front is slower than the experiment's; docs/validation.md."),
     _missed("front Z (aligned", "max",
-            "dx = 0.004, aligned at Z = 1.44: max 4.7 % (target 4 %; 4.1 % at 0.008). "
+            "dx = 0.004, aligned at Z = 1.44: max 4.6 % (target 4 %; 4.1 % at 0.008). "
             "docs/validation.md."),
     _missed("front speed", "mean",
-            "dx = 0.004: front speed dZ/dT 1.207 against Table 2's 1.281, -5.7 % (target 3 %; "
-            "-6.1 % at 0.008, -6.5 % at 0.016). docs/validation.md, 'Why the front is slow'."),
+            "dx = 0.004: front speed dZ/dT 1.208 against Table 2's 1.281, -5.7 % (target 3 %; "
+            "-6.0 % at 0.008, -6.3 % at 0.016). docs/validation.md, 'Why the front is slow'."),
 ])
 def test_dam_break_dx_0004_front_targets(ladder_rungs, prefix, key):
     """One assertion per front target at dx = 0.004 on the ladder's geometry."""
@@ -419,8 +419,8 @@ def test_dam_break_dx_0004_front_targets(ladder_rungs, prefix, key):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "from dx = 0.008 to 0.004 the aligned error rises, 2.4 -> 2.8 % (2.3 % at 0.016), while "
-    "the speed error falls, -6.1 -> -5.7 % (-6.5 % at 0.016): the aligned error does not "
+    "from dx = 0.008 to 0.004 the aligned error rises, 2.4 -> 2.7 % (2.2 % at 0.016), while "
+    "the speed error falls, -6.0 -> -5.7 % (-6.3 % at 0.016): the aligned error does not "
     "shrink with dx. docs/validation.md, 'Why the front is slow'."))
 def test_dam_break_front_errors_fall_under_refinement(ladder_rungs):
     """From dx = 0.008 to 0.004 on one geometry the aligned error and the speed error both
@@ -434,7 +434,7 @@ def test_dam_break_front_errors_fall_under_refinement(ladder_rungs):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     "the fronts at dx = 0.008 and 0.004 differ by 3.6 % (max |dZ|/Z over T in [0, 3], target "
-    "3 %; 5.0 % between 0.016 and 0.008, so the difference shrinks). Most of it is built before "
+    "3 %; 5.1 % between 0.016 and 0.008, so the difference shrinks). Most of it is built before "
     "T = 0.6 at the toe, where the exact acceleration diverges like ln(1/y). docs/validation.md."))
 def test_dam_break_fronts_converge_under_refinement(ladder_rungs):
     (a, coarse), (_, fine) = ladder_rungs[0.008], ladder_rungs[0.004]
@@ -460,17 +460,15 @@ def _buchner(quantity, reason=None):
 @pytest.mark.slow
 @pytest.mark.parametrize("quantity", [
     _buchner("P1 first arrival T (P > 0.3)",
-             "H/dx = 80: P1 crosses 0.3 rho g H at T = 2.646, the experiment at 2.573 (+0.07, "
-             "target 0.05; 2.909 at H/dx = 40): the signal starts on time and rises slowly. "
+             "H/dx = 80: P1 crosses 0.3 rho g H at T = 3.278, the experiment at 2.573 (+0.70, "
+             "target 0.05; 2.962 at H/dx = 40): the signal starts on time and rises slowly "
+             "(2.646 before 1561511, when the wall-lattice pulses crossed the level first). "
              "docs/validation.md, 'Why the lower sensor reads low in the run-up'."),
     _buchner("P1 plateau mean, T in [3.5, 5]",
-             "H/dx = 80: plateau 0.379 rho g H against the experiment's 0.543 (-30 %, target "
-             "10 %; 0.371 at H/dx = 40). docs/validation.md, 'Why the lower sensor reads low'."),
+             "H/dx = 80: plateau 0.376 rho g H against the experiment's 0.543 (-31 %, target "
+             "10 %; 0.362 at H/dx = 40). docs/validation.md, 'Why the lower sensor reads low'."),
     _buchner("P1 peak after T = 3"),
-    _buchner("P1 noise, T in [3, 5]",
-             "H/dx = 80: noise 0.095 rho g H (std of P minus its 0.2-T running mean, target 0.05; "
-             "0.073 at H/dx = 40): an oscillation at about the surge's speed over dx, not "
-             "falling with dx. docs/validation.md, 'What the noise is'."),
+    _buchner("P1 noise, T in [3, 5]"),
 ])
 def test_buchner_lower_sensor_targets_at_h_over_dx_80(buchner_h80, quantity):
     """One assertion per target of the impact pressure at P1 (the validation issue's):

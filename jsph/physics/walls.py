@@ -18,8 +18,9 @@ Two models:
   ``dP/dn = rho (g.n - Du_n/Dt) = 0``, so a side-wall particle carries the fluid state
   (pressure, number density, density) at its mirror image (:func:`image_values`), the
   pressure as an implicit coupling in symmetric least-squares form
-  (:func:`jsph.physics.ppe.solve`). The walls follow the gravity predictor and the
-  kinematic guard is on.
+  (:func:`jsph.physics.ppe.solve`). Every wall is free-slip in the continuity equation:
+  ``div u*`` takes only the wall-normal relative velocity (:func:`wall_normal`). The walls
+  follow the gravity predictor and the kinematic guard is on.
 * :class:`PlainWalls` (scheme ``"seed"``): ``P_w = P_a`` on every wall pair (pure Neumann),
   walls fixed, no guard -- the seed paper's walls as written.
 
