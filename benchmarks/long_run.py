@@ -2,7 +2,7 @@
 
 Usage:  python benchmarks/long_run.py [--t-end 10] [--set KEY=VALUE ...] [--preset NAME]
                                       [--json docs/long_run.json]
-                                      [--doc docs/stability.md] [--render]
+                                      [--doc docs/stability.md] [--render] [--plunge]
 
 Runs the default dam break to ``--t-end`` (frames every 0.05 s) and measures, against the
 targets of the stability issue (:data:`TARGETS`):
@@ -29,6 +29,9 @@ at the impact comes from) and counts the close pairs at the worst and the last f
 are two particles at P = 0, side by side, and at what heights). Writes ``docs/long_run.json``,
 ``docs/long_run.png`` and the blocks ``long-run`` and ``long-run-diagnosis`` of
 docs/stability.md (``--render`` rewrites the figure and the blocks from the JSON).
+``--plunge`` steps through the plunging wave instead (:func:`plunge`: which particles make the
+volume transient, what the closest pair's rows are) into ``docs/long_run_plunge.json`` and the
+block ``long-run-plunge``.
 ``--preset NAME`` runs with an accuracy preset into ``docs/long_run_NAME.json`` only (compared
 with the default by ``benchmarks/presets.py``).
 """
@@ -310,6 +313,183 @@ def figure(r: dict, path: Path):
     plt.close(fig)
 
 
+#: the plunge diagnosis (:func:`plunge`): the run to PLUNGE_T_END with frames every each of
+#: PLUNGE_FRAMES s. The frame times clip the time step, so each is the same scheme on a
+#: trajectory that differs from the others by round-off from the first clipped step on.
+PLUNGE_T_END = 1.5
+PLUNGE_FRAMES = (0.05, 0.02, 0.01)
+
+
+def stage_stepper(static, params):
+    """A jitted step ``(particles, t_stop) -> (particles, view)`` through the stages of
+    :func:`jsph.step.make_step`, exposing what the plunge diagnosis reads: the complete-support
+    set of the volume diagnostic (``full``), sigma^{n+1}/sigma0, the free-surface flags at r*,
+    the rows next to the surface (not shifted), the new pressure, and which rows take the
+    symmetric pressure gradient (the difference form has no mutual repulsion)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jsph import neighbors, schemes
+    from jsph import step as S
+    scheme = schemes.get(static.scheme)
+    walls = scheme.walls(static)
+    m = static.n_moving
+    grid = neighbors.make_grid(static.domain_lo, static.domain_hi, static.cutoff)
+
+    @jax.jit
+    def one(p, t_stop):
+        p = S.phase_properties(p, params, static.fluid_mass, static.fluid_rest_density)
+        nb = neighbors.build(p.position, n_rows=m, cutoff=static.cutoff, grid=grid,
+                             capacity=static.capacity, cell_capacity=static.cell_capacity)
+        dt = S.time_step(p, params, static, t_stop)
+        pr = S.predict(p, nb, params, static, dt)
+        st = S.predicted_state(pr, p, nb, params, static, scheme, walls)
+        p_new, solve = S.pressure_solve(st, pr, p.pressure[:m], params, static, scheme)
+        u = S.correct(st, pr, p_new, params, static, scheme, walls)
+        mv = S.move_and_shift(pr, st, u, p, nb, params, static, walls)
+        new = S.advance_particles(p, pr, mv, p_new, static)
+        marks = st.surface
+        rows = marks.cut_support | jnp.any(st.pairs.wall, axis=1)
+        return new, dict(full=marks.interior & ~mv.near_surface, sigma=mv.sigma / pr.sigma0,
+                         free_surface=marks.free_surface, near_surface=mv.near_surface,
+                         pressure=p_new, symmetric=rows & (p_new >= 0.0),
+                         position=new.position[:m])
+    return one
+
+
+def plunge(overrides=()) -> dict:
+    """The volume transient and the closest pair of the plunging wave (docs/stability.md,
+    "What the long run shows, and what is left"): the default to :data:`PLUNGE_T_END` with
+    frames every :data:`PLUNGE_FRAMES` s, each member's volume error after 1 s and closest
+    pair; then, on each member, the step of the largest one-step rise of the volume error and
+    the step of the closest pair, stepped again one at a time from the frame before: which
+    particles joined the volume diagnostic's complete-support set and what they are, and what
+    the closest pair's two rows are."""
+    import jsph
+    from jsph import config, scenes
+    members = []
+    for frame in PLUNGE_FRAMES:
+        base = [f"time.frame_interval={frame!r}", "output.snapshot_times=[]", *overrides]
+        cfg = config.load(CONFIG, [f"time.t_end={PLUNGE_T_END!r}", *base])
+        _, traj = jsph.simulate(scenes.build(cfg), progress=False, raise_on_fault=False)
+        s = traj.series
+        t = np.asarray(s["time"], float)
+        vol = np.asarray(s["volume"], float) / float(s["volume"][0]) - 1.0
+        cp = np.asarray(s["closest_pair"], float)
+        late = t >= 1.0
+        jump = np.diff(vol, prepend=vol[0])
+        k_jump = int(np.argmax(np.where(t >= 0.5, jump, -np.inf)))
+        k_cp = int(np.argmin(cp))
+        rec = dict(frame=frame, status=traj.fault_message or "completed", steps=traj.steps,
+                   volume_error_after_1s=float(np.max(np.abs(vol[late]))),
+                   closest_pair=float(cp[k_cp]), closest_pair_t=float(t[k_cp]),
+                   steps_below=int(np.sum(cp < TARGETS["closest_pair_min"])),
+                   jump=float(jump[k_jump]), jump_t=float(t[k_jump]),
+                   volume_before=float(vol[k_jump - 1]), volume_after=float(vol[k_jump]))
+        rec["jump_step"] = _jump_step(base, frame, t, k_jump, vol)
+        rec["pair_step"] = _pair_step(base, frame, t, k_cp, cp)
+        members.append(rec)
+    from jsph.io import revision
+    return dict(revision=revision(ROOT), t_end=PLUNGE_T_END, config=str(CONFIG.relative_to(ROOT)),
+                overrides=list(overrides), members=members)
+
+
+def _replay(base, frame, t, k):
+    """Views of series steps ``k - 1`` and ``k``, stepped from the last frame before
+    ``t[k - 1]`` with the run's frame times as the steps' ``t_stop`` (they set the step);
+    the replayed step's time must match the series' (else None)."""
+    import jax.numpy as jnp
+
+    import jsph
+    from jsph import config, rollout, scenes
+    t0 = math.floor(float(t[k - 1]) / frame - 1e-6) * frame
+    cfg = config.load(CONFIG, [f"time.t_end={t0!r}", *base])
+    scene = scenes.build(cfg)
+    _, traj = jsph.simulate(scene, progress=False, raise_on_fault=False)
+    p = traj.final
+    eps = rollout.time_tolerance(p.position.dtype, PLUNGE_T_END)
+    targets = rollout.frame_times(0.0, PLUNGE_T_END, frame, eps)
+    one = stage_stepper(traj.static, scene.params)
+    views = []
+    for _ in range(k + 1 - traj.steps):
+        t_stop = next(x for x in targets if x > float(p.time) + eps)
+        p, view = one(p, jnp.asarray(t_stop, p.time.dtype))
+        views.append(view)
+    if len(views) < 2 or abs(float(p.time) - float(t[k])) > 1e-6:
+        return None, None, scene
+    prev, cur = ({n: np.asarray(v) for n, v in w.items()} for w in views[-2:])
+    return prev, cur, scene
+
+
+def _jump_step(base, frame, t, k, vol):
+    prev, cur, scene = _replay(base, frame, t, k)
+    if cur is None:
+        return None
+    joined = cur["full"] & ~prev["full"]
+    left = prev["full"] & ~cur["full"]
+    sig, p = cur["sigma"][joined], cur["pressure"][joined]
+    return dict(joined=int(joined.sum()), left=int(left.sum()),
+                set_before=int(prev["full"].sum()), set_after=int(cur["full"].sum()),
+                joined_sigma_min=float(sig.min()) if sig.size else None,
+                joined_sigma_median=float(np.median(sig)) if sig.size else None,
+                joined_pressure_min=float(p.min()) if p.size else None,
+                joined_pressure_max=float(p.max()) if p.size else None,
+                joined_were_next_to_surface=int(np.sum(prev["near_surface"][joined])),
+                unflagged=int(np.sum(prev["free_surface"] & ~cur["free_surface"])),
+                centre=cur["position"][joined].mean(axis=0).tolist() if sig.size else None)
+
+
+def _pair_step(base, frame, t, k, cp):
+    prev, cur, scene = _replay(base, frame, t, k)
+    if cur is None:
+        return None
+    r = cur["position"]
+    d = np.linalg.norm(r[:, None] - r[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+    pair = [int(i), int(j)]
+    return dict(distance=float(d[i, j] / scene.static.dx), height=float(r[pair, 1].mean()),
+                x=float(r[pair, 0].mean()),
+                free_surface=int(cur["free_surface"][pair].sum()),
+                not_shifted=int(np.sum(cur["near_surface"][pair] & ~cur["free_surface"][pair])),
+                negative_pressure=int(np.sum(cur["pressure"][pair] < 0.0)),
+                difference_form=int(np.sum(~cur["symmetric"][pair])),
+                pressures=cur["pressure"][pair].tolist())
+
+
+def plunge_block(r: dict) -> str:
+    """The block ``long-run-plunge``."""
+    frames = ", ".join(f"{m['frame']:g}" for m in r["members"])
+    lines = [f"`python benchmarks/long_run.py --plunge`: `{r['config']}` to t = {r['t_end']:g} s, "
+             f"{len(r['members'])} trajectories of the same scheme (frames every "
+             f"{frames} s: the frame times clip "
+             f"the time step, so they part by round-off), commit {r['revision']}.", "",
+             "| frames every (s) | volume error after 1 s | largest one-step rise (t) | "
+             "particles joining the complete-support set | their sigma/sigma0 (min, median) | "
+             "their pressure (Pa) | closest pair (dx, t) | steps below 0.4 dx | "
+             "closest pair's rows: not shifted / P < 0 / difference form |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for m in r["members"]:
+        j, q = m["jump_step"], m["pair_step"]
+        jump = (f"{j['joined']} of {j['set_after']} ({j['joined_were_next_to_surface']} were "
+                f"next to the surface the step before; {j['unflagged']} surface flags cleared)"
+                if j else "not replayed")
+        sig = f"{j['joined_sigma_min']:.2f}, {j['joined_sigma_median']:.2f}" if j and j["joined"] else "-"
+        pres = (f"{j['joined_pressure_min']:.0f} to {j['joined_pressure_max']:.0f}"
+                if j and j["joined"] else "-")
+        rows = (f"{q['not_shifted']} / {q['negative_pressure']} / {q['difference_form']} "
+                f"(y = {q['height']:.3f} m)" if q else "not replayed")
+        lines.append(f"| {m['frame']:g} | {_pct(m['volume_error_after_1s'])} | "
+                     f"+{_pct(m['jump'])} ({m['jump_t']:.3f} s) | {jump} | {sig} | {pres} | "
+                     f"{m['closest_pair']:.2f} ({m['closest_pair_t']:.3f} s) | "
+                     f"{m['steps_below']} | {rows} |")
+    lines += ["", "The complete-support set is the volume diagnostic's (geometrically interior at "
+              "r* and no free-surface neighbour at r^{n+1}; `jsph.diagnostics.volume`). A row "
+              "next to the surface is not shifted (`jsph.physics.shifting`); a row at P < 0 "
+              "takes the difference form of the pressure gradient (`jsph.physics.pressure`)."]
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-end", type=float, default=10.0)
@@ -321,9 +501,17 @@ def main(argv=None):
                     help="run with an accuracy preset (jsph.config.PRESETS) into "
                          "docs/long_run_<preset>.json (or --json) only: no block or figure of "
                          "the default (benchmarks/presets.py compares them)")
+    ap.add_argument("--plunge", action="store_true",
+                    help="the plunging wave's volume transient and closest pair, stepped "
+                         "through (docs/long_run_plunge.json, block long-run-plunge)")
     args = ap.parse_args(argv)
     from jsph.io import refresh_block, write_json
     json_path = Path(args.json)
+    if args.plunge:
+        path = ROOT / "docs" / "long_run_plunge.json"
+        print(refresh_block(path, args.doc, "long-run-plunge", plunge_block,
+                            None if args.render else lambda: plunge(args.set)))
+        return
     if args.preset is not None:
         if args.render:
             raise SystemExit("--preset runs (no --render)")

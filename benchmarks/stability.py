@@ -3,6 +3,7 @@
 Usage:  python benchmarks/stability.py [--t-end 2.0] [--json docs/stability_map.json]
                                        [--only-dx 0.016 ...] [--only-scheme jsph]
                                        [--only-courant 0.1 ...] [--resume] [--render]
+                                       [--diagnose] [--peers]
 
 The scene is the sediment dam break (configs/dam_break_sediment.toml: the bottom quarter of the
 column is sediment of density ratio c; c = 1 is plain water) with every run's neighbour list
@@ -30,6 +31,10 @@ detail and the PySPH runs) and the block
 ``stability-runs`` of docs/stability.md. ``--render`` redraws the figures and the blocks from
 the JSON. ``--only-dx``, ``--only-scheme`` and ``--only-courant`` run a part of the plan (the
 rest is listed as planned and not run); each batch records the commit it measured.
+
+``--diagnose`` runs the map's one failure of scheme ``jsph`` (beta 0.8 with kappa 1.2) alone
+beside the default and each of its two factors (:func:`diagnose`) into
+``docs/stability_corner.json`` and the block ``stability-corner`` of docs/stability.md.
 
 ``--peers`` runs PySPH 1.0b2's incompressible schemes (SISPH, IISPH: :data:`PEER_SCHEMES`) over
 the dx x Courant slice instead, on the same scene as water (PySPH has no sediment here), each
@@ -521,6 +526,97 @@ def render(data: dict, out_dir: Path, readme: Path, doc: Path):
     write_marker_block(doc, "stability-runs", runs_table(data) + "\n\n" + region_table(data))
 
 
+#: the corner diagnosis (:func:`diagnose`): the map's one failure of scheme jsph, beta 0.8 with
+#: kappa 1.2 at dx = 0.008 m and Courant 0.1, beside the default and each factor alone
+CORNER = ({"beta": 0.95, "kappa": 1.3}, {"beta": 0.8, "kappa": 1.3},
+          {"beta": 0.95, "kappa": 1.2}, {"beta": 0.8, "kappa": 1.2})
+#: the first impact, where the corner's runs part from the default; a run that faults is read
+#: up to FAULT_MARGIN s before its fault (not its blow-up)
+IMPACT_WINDOW = (0.2, 0.45)
+FAULT_MARGIN = 0.05
+
+
+def diagnose(t_end: float) -> dict:
+    """Each :data:`CORNER` point run alone (``jsph.simulate``, the map's scene, spacing,
+    Courant number and ``solver.kappa_max``) to ``t_end`` or its first fault: its status, and
+    over :data:`IMPACT_WINDOW` (ending :data:`FAULT_MARGIN` before a fault) the mean number of free-surface particles, the lowest and
+    highest pressure, the closest pair and the steps it spends below 0.4 dx."""
+    import jsph
+    from jsph import config, scenes
+    out = []
+    for point in CORNER:
+        cfg = config.at_spacing(config.load(CONFIG, [
+            f"time.t_end={t_end!r}", f"time.courant={DEFAULT['courant']!r}",
+            "time.frame_interval=0.1", f"solver.kappa_max={KAPPA_MAX!r}",
+            f"physics.beta={point['beta']!r}", f"physics.kappa={point['kappa']!r}",
+            "output.snapshot_times=[]"]), DEFAULT["dx"])
+        scene = scenes.build(cfg)
+        _, traj = jsph.simulate(scene, progress=False, raise_on_fault=False)
+        s = traj.series
+        t = np.asarray(s["time"], float)
+        fault = 0 if traj.completed and traj.fault == 0 else int(traj.fault)
+        end = IMPACT_WINDOW[1] if fault == 0 else min(IMPACT_WINDOW[1],
+                                                      float(traj.final.time) - FAULT_MARGIN)
+        w = (t >= IMPACT_WINDOW[0]) & (t <= end)
+        cp = np.asarray(s["closest_pair"], float)
+        out.append(dict(
+            **point, status=status_of(fault), t_reached=float(traj.final.time), window_end=end,
+            n_moving=int(scene.static.n_moving),
+            free_surface_mean=float(np.mean(np.asarray(s["n_free_surface"])[w])),
+            pressure_min=float(np.min(np.asarray(s["min_pressure"])[w])),
+            pressure_max=float(np.max(np.asarray(s["max_pressure"])[w])),
+            closest_pair=float(np.min(cp[w])),
+            steps_below=int(np.sum(cp[w] < 0.4)), steps=int(np.sum(w)),
+            before_fault=None if fault == 0 else _before_fault(traj, t > end)))
+    return dict(revision=_revision(), t_end=t_end, dx=DEFAULT["dx"], c=DEFAULT["c"],
+                tank_width=float(cfg.scene.tank_width),
+                courant=DEFAULT["courant"], window=list(IMPACT_WINDOW), runs=out)
+
+
+def _before_fault(traj, last) -> dict:
+    """The last :data:`FAULT_MARGIN` s before a fault (``last`` [steps] bool): the lowest
+    pressure, the largest speed, the closest pair, and where the fastest water or sediment
+    particle of the last good state is."""
+    s = traj.series
+    n = traj.static.n_moving
+    speed = np.linalg.norm(np.asarray(traj.final.velocity, float)[:n], axis=1)
+    k = int(np.argmax(speed))
+    return dict(pressure_min=float(np.min(np.asarray(s["min_pressure"])[last])),
+                speed_max=float(np.max(np.asarray(s["max_speed"])[last])),
+                closest_pair=float(np.min(np.asarray(s["closest_pair"])[last])),
+                fastest_at=np.asarray(traj.final.position, float)[k].tolist())
+
+
+def diagnosis_block(d: dict) -> str:
+    """The block ``stability-corner`` of docs/stability.md."""
+    lo, hi = d["window"]
+    lines = [f"`python benchmarks/stability.py --diagnose`: the map's scene at dx = {d['dx']:g} m, "
+             f"c = {d['c']:g}, Courant {d['courant']:g}, each run alone to t = {d['t_end']:g} s, "
+             f"commit {d['revision']}; the columns after the status are over the first impact, "
+             f"t in [{lo:g}, {hi:g}] s, or up to {FAULT_MARGIN:g} s before a fault.", "",
+             "| beta | kappa | status | window (s) | mean free-surface particles | lowest pressure (Pa) | "
+             "highest pressure (Pa) | closest pair (dx) | steps below 0.4 dx |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in d["runs"]:
+        status = ("completed" if r["status"] == "completed"
+                  else f"{r['status']} at t = {r['t_reached']:.3f} s")
+        lines.append(f"| {r['beta']:g} | {r['kappa']:g} | {status} | "
+                     f"{lo:g}-{r['window_end']:.2f} | {r['free_surface_mean']:.0f} of {r['n_moving']} | {r['pressure_min']:.0f} | "
+                     f"{r['pressure_max']:.0f} | {r['closest_pair']:.2f} | "
+                     f"{r['steps_below']} of {r['steps']} |")
+    for r in d["runs"]:
+        b = r.get("before_fault")
+        if b:
+            x, y = b["fastest_at"]
+            lines += ["", f"beta {r['beta']:g}, kappa {r['kappa']:g}, from t = "
+                      f"{r['window_end']:.2f} s to its fault at {r['t_reached']:.3f} s, the blow-up: "
+                      f"lowest pressure {b['pressure_min']:.3g} Pa, largest speed "
+                      f"{b['speed_max']:.3g} m/s, closest pair {b['closest_pair']:.2f} dx; the "
+                      f"fastest particle of its last state is at x = {x:.3f} m, y = {y:.3f} m "
+                      f"(tank {d['tank_width']:g} m wide)."]
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-end", type=float, default=2.0)
@@ -537,8 +633,17 @@ def main(argv=None):
     ap.add_argument("--peers", action="store_true",
                     help=f"run PySPH's schemes over the dx x Courant slice instead (into "
                          f"{PEER_JSON.relative_to(ROOT)}; --resume, --only-dx apply)")
+    ap.add_argument("--diagnose", action="store_true",
+                    help="the beta x kappa corner's failure, one factor at a time, run alone "
+                         "(docs/stability_corner.json, block stability-corner of --doc)")
     args = ap.parse_args(argv)
     json_path = Path(args.json)
+    if args.diagnose:
+        from jsph.io import refresh_block
+        print(refresh_block(ROOT / "docs" / "stability_corner.json", args.doc,
+                            "stability-corner", diagnosis_block,
+                            None if args.render else lambda: diagnose(args.t_end)))
+        return
     if args.peers:
         measure_peers(PEER_JSON, args.t_end, args.resume, args.only_dx)
         data = json.loads(json_path.read_text())
