@@ -272,9 +272,11 @@ def test_long_run_injects_no_energy(long_run):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="the volume error after 1 s is 1.26 % (1.01 % before the "
                    "walls were free-slip in div u*, 1561511), at the transient of the plunging "
-                   "wave near t = 1 s, an aerated patch whose deficit relaxes at most at "
-                   "(1 - beta)/tau; it moves by tenths of a per cent between runs that differ in "
-                   "round-off only (docs/stability.md)")
+                   "wave near t = 1 s: in one step the sparse ring of a closed air pocket, 21-22 "
+                   "particles, joins the complete-support set and the volume counts its air, "
+                   "whose deficit relaxes at most at (1 - beta)/tau; 1.26 / 1.41 / 1.37 % on "
+                   "three runs that differ in round-off only (long_run.py --plunge, "
+                   "docs/stability.md)")
 def test_long_run_volume_within_one_percent_after_one_second(long_run):
     assert long_run["volume_error_after_1s"] <= 0.01
 
@@ -283,7 +285,8 @@ def test_long_run_volume_within_one_percent_after_one_second(long_run):
 @pytest.mark.xfail(strict=True, reason="closest pair 0.31 dx at t = 0.86 s, the plunging wave; "
                    "below 0.4 dx in 243 of 13539 steps (0.061 s in all; 0.39 dx at the first "
                    "impact, 53 steps, before the walls were free-slip in div u*, 1561511); "
-                   "docs/stability.md")
+                   "both rows at P < 0, in the difference form (no mutual repulsion), on three "
+                   "runs that differ in round-off only (long_run.py --plunge, docs/stability.md)")
 def test_long_run_has_no_clustering(long_run):
     """Every step's closest pair of water particles (the rollout's ``closest_pair`` series),
     not only the frames'."""
