@@ -105,10 +105,19 @@ def baseline_package(rev: str):
     return importlib.import_module("jsph_baseline")
 
 
+#: the paths whose changes make a measurement's commit "-dirty": the code that runs, not the
+#: docs and JSON that the studies of one chain (benchmarks/default_studies.sh) write in turn
+CODE_PATHS = ("jsph", "benchmarks", "configs", "pyproject.toml")
+
+
 def machine() -> dict:
     try:
-        commit = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT,
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                                 capture_output=True, text=True, check=True).stdout.strip()
+        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                  *CODE_PATHS], cwd=ROOT, capture_output=True, text=True,
+                                 check=True).stdout.strip()
+        commit += "-dirty" if changed else ""
     except (OSError, subprocess.CalledProcessError):
         commit = None
     return dict(processor=platform.processor() or platform.machine(), system=platform.system(),
