@@ -324,13 +324,14 @@ def stage_stepper(static, params):
     """A jitted step ``(particles, t_stop) -> (particles, view)`` through the stages of
     :func:`jsph.step.make_step`, exposing what the plunge diagnosis reads: the complete-support
     set of the volume diagnostic (``full``), sigma^{n+1}/sigma0, the free-surface flags at r*,
-    the rows next to the surface (not shifted), the new pressure, and which rows take the
-    symmetric pressure gradient (the difference form has no mutual repulsion)."""
+    the rows next to the surface (not shifted), the new pressure, which rows take the
+    symmetric pressure gradient (the difference form has no mutual repulsion), and the
+    volume diagnostic's number density (to check the replay against the rollout's series)."""
     import jax
-    import jax.numpy as jnp
 
     from jsph import neighbors, schemes
     from jsph import step as S
+    from jsph.physics import pressure
     scheme = schemes.get(static.scheme)
     walls = scheme.walls(static)
     m = static.n_moving
@@ -348,12 +349,14 @@ def stage_stepper(static, params):
         u = S.correct(st, pr, p_new, params, static, scheme, walls)
         mv = S.move_and_shift(pr, st, u, p, nb, params, static, walls)
         new = S.advance_particles(p, pr, mv, p_new, static)
+        info = S.step_info(pr, st, solve, mv, p_new, new, nb)
         marks = st.surface
-        rows = marks.cut_support | jnp.any(st.pairs.wall, axis=1)
-        return new, dict(full=marks.interior & ~mv.near_surface, sigma=mv.sigma / pr.sigma0,
+        return new, dict(full=S.complete_support(marks, mv), sigma=mv.sigma / pr.sigma0,
                          free_surface=marks.free_surface, near_surface=mv.near_surface,
-                         pressure=p_new, symmetric=rows & (p_new >= 0.0),
-                         position=new.position[:m])
+                         pressure=p_new,
+                         symmetric=pressure.symmetric_rows(st.pairs, marks, p_new, pr.mass),
+                         position=new.position[:m],
+                         number_density=info.interior_number_density)
     return one
 
 
@@ -386,18 +389,20 @@ def plunge(overrides=()) -> dict:
                    steps_below=int(np.sum(cp < TARGETS["closest_pair_min"])),
                    jump=float(jump[k_jump]), jump_t=float(t[k_jump]),
                    volume_before=float(vol[k_jump - 1]), volume_after=float(vol[k_jump]))
-        rec["jump_step"] = _jump_step(base, frame, t, k_jump, vol)
-        rec["pair_step"] = _pair_step(base, frame, t, k_cp, cp)
+        volume = np.asarray(s["volume"], float)
+        rec["jump_step"] = _jump_step(_replay(base, frame, t, volume, k_jump))
+        rec["pair_step"] = _pair_step(_replay(base, frame, t, volume, k_cp))
         members.append(rec)
     from jsph.io import revision
     return dict(revision=revision(ROOT), t_end=PLUNGE_T_END, config=str(CONFIG.relative_to(ROOT)),
                 overrides=list(overrides), members=members)
 
 
-def _replay(base, frame, t, k):
-    """Views of series steps ``k - 1`` and ``k``, stepped from the last frame before
-    ``t[k - 1]`` with the run's frame times as the steps' ``t_stop`` (they set the step);
-    the replayed step's time must match the series' (else None)."""
+def _replay(base, frame, t, volume, k):
+    """``(prev, cur, dx)``: views of series steps ``k - 1`` and ``k``, stepped from the last
+    frame before ``t[k - 1]`` with the run's frame times as the steps' ``t_stop`` (they set
+    the step); the replayed step's time and volume must match the series' ``t``, ``volume``
+    (else the views are None)."""
     import jax.numpy as jnp
 
     import jsph
@@ -415,14 +420,18 @@ def _replay(base, frame, t, k):
         t_stop = next(x for x in targets if x > float(p.time) + eps)
         p, view = one(p, jnp.asarray(t_stop, p.time.dtype))
         views.append(view)
-    if len(views) < 2 or abs(float(p.time) - float(t[k])) > 1e-6:
-        return None, None, scene
+    dx = traj.static.dx
+    if len(views) < 2:
+        return None, None, dx
     prev, cur = ({n: np.asarray(v) for n, v in w.items()} for w in views[-2:])
-    return prev, cur, scene
+    replayed = traj.static.n_moving / float(cur["number_density"])
+    if abs(float(p.time) - float(t[k])) > 1e-6 or abs(replayed / volume[k] - 1.0) > 1e-5:
+        return None, None, dx
+    return prev, cur, dx
 
 
-def _jump_step(base, frame, t, k, vol):
-    prev, cur, scene = _replay(base, frame, t, k)
+def _jump_step(replay):
+    prev, cur, _ = replay
     if cur is None:
         return None
     joined = cur["full"] & ~prev["full"]
@@ -439,8 +448,8 @@ def _jump_step(base, frame, t, k, vol):
                 centre=cur["position"][joined].mean(axis=0).tolist() if sig.size else None)
 
 
-def _pair_step(base, frame, t, k, cp):
-    prev, cur, scene = _replay(base, frame, t, k)
+def _pair_step(replay):
+    _, cur, dx = replay
     if cur is None:
         return None
     r = cur["position"]
@@ -448,7 +457,7 @@ def _pair_step(base, frame, t, k, cp):
     np.fill_diagonal(d, np.inf)
     i, j = np.unravel_index(int(np.argmin(d)), d.shape)
     pair = [int(i), int(j)]
-    return dict(distance=float(d[i, j] / scene.static.dx), height=float(r[pair, 1].mean()),
+    return dict(distance=float(d[i, j] / dx), height=float(r[pair, 1].mean()),
                 x=float(r[pair, 0].mean()),
                 free_surface=int(cur["free_surface"][pair].sum()),
                 not_shifted=int(np.sum(cur["near_surface"][pair] & ~cur["free_surface"][pair])),

@@ -301,15 +301,19 @@ def advance_particles(particles: Particles, predicted: Predicted, moved: Moved, 
         time=particles.time + dt, step=particles.step + 1)
 
 
+def complete_support(marks, moved: Moved):
+    """The particles with a complete kernel support, [M] bool (the volume diagnostic's set):
+    geometrically interior at r* (the step moves a particle by <= 0.1 dx; a second interior
+    pass at r^{n+1} cost 5 % of the step) and no free-surface neighbour at r^{n+1}."""
+    return marks.interior & ~moved.near_surface
+
+
 def step_info(predicted: Predicted, state: PredictedState, solve: ppe.SolveInfo, moved: Moved,
               p_new, new: Particles, neighbors: NeighborList) -> StepInfo:
     """Per-step diagnostics (:class:`StepInfo`)."""
     marks = state.surface
     count = lambda mask: jnp.sum(mask).astype(jnp.int32)  # noqa: E731
-    # complete kernel support (volume diagnostic): geometrically interior at r* (the step
-    # moves a particle by <= 0.1 dx; a second interior pass at r^{n+1} cost 5 % of the step)
-    # and no free-surface neighbour at r^{n+1}
-    full_support = marks.interior & ~moved.near_surface
+    full_support = complete_support(marks, moved)
     return StepInfo(
         dt=predicted.dt, cg_iterations=solve.iterations, cg_residual=solve.residual,
         n_free_surface=count(marks.free_surface), n_unanchored=count(marks.cluster),

@@ -194,6 +194,15 @@ def symmetric_gradient(pairs: Pairs, surface, *, sigma0, ghost_sums, moment, air
     return symmetric_form(pairs, **terms) * doubling[:, None]
 
 
+def symmetric_rows(pairs: Pairs, surface, pressure, mass):
+    """The rows :func:`split_gradient` gives the symmetric form, [M] bool: those the free
+    surface cuts, at a phase interface or next to a wall, and only at ``P_a >= 0`` (TIC);
+    every other row takes the difference form, which has no mutual repulsion."""
+    interface = jnp.any(pairs.moving & (pairs.gather(mass) != mass[:, None]), axis=1)
+    rows = surface.cut_support | interface | jnp.any(pairs.wall, axis=1)
+    return rows & (pressure >= 0.0)
+
+
 def split_gradient(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
                    wall_sigma=None, sigma0, ghost_sums, moment, air_pair=None):
     """Scheme ``"jsph"``: on the rows that see the free surface the physical-surface form
@@ -205,9 +214,7 @@ def split_gradient(pairs: Pairs, surface, *, pressure, density, mass, wall_jump,
     blended as pair coefficients and reduced once (:func:`_reduce`)."""
     terms = dict(pressure=pressure, density=density, mass=mass, wall_jump=wall_jump,
                  wall_sigma=wall_sigma)
-    interface = jnp.any(pairs.moving & (pairs.gather(mass) != mass[:, None]), axis=1)
-    rows = surface.cut_support | interface | jnp.any(pairs.wall, axis=1)
-    symmetric_row = (rows & (pressure >= 0.0))[:, None]
+    symmetric_row = symmetric_rows(pairs, surface, pressure, mass)[:, None]
     row_form = jnp.where(symmetric_row, interface_coefficients(pairs, **terms),
                          difference_coefficients(pairs, **terms))
     _, gamma, mu = ghost_sums
